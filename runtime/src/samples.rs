@@ -1,0 +1,359 @@
+//! The fixed-layout samples every process exchanges. Defined once, here.
+//!
+//! Every type is `#[repr(C)]`, holds no pointers, and spells out its padding as `_reserved`
+//! fields so the layout is the same in every process (sizes are asserted in tests). Flags are
+//! `u8` rather than `bool`: a byte read from shared memory may hold any value, and a `bool`
+//! other than 0 or 1 would be undefined behaviour; validation rejects anything but 0 and 1.
+
+use glam::DVec2;
+use iceoryx2::prelude::ZeroCopySend;
+
+pub use caging_core::MAX_ROBOTS;
+
+/// A planar pose: position in metres, heading in radians.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("caging::Pose2")]
+pub struct Pose2 {
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+}
+
+impl Pose2 {
+    pub const ZERO: Self = Self {
+        x: 0.0,
+        y: 0.0,
+        theta: 0.0,
+    };
+
+    pub const fn new(x: f64, y: f64, theta: f64) -> Self {
+        Self { x, y, theta }
+    }
+
+    pub fn position(&self) -> DVec2 {
+        DVec2::new(self.x, self.y)
+    }
+
+    pub fn from_position(position: DVec2, theta: f64) -> Self {
+        Self {
+            x: position.x,
+            y: position.y,
+            theta,
+        }
+    }
+}
+
+/// A planar velocity: linear in m/s, angular in rad/s.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("caging::Twist2")]
+pub struct Twist2 {
+    pub vx: f64,
+    pub vy: f64,
+    pub omega: f64,
+}
+
+impl Twist2 {
+    pub const ZERO: Self = Self {
+        vx: 0.0,
+        vy: 0.0,
+        omega: 0.0,
+    };
+
+    pub fn linear(&self) -> DVec2 {
+        DVec2::new(self.vx, self.vy)
+    }
+}
+
+/// Ground truth for one robot.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("caging::RobotTruth")]
+pub struct RobotTruth {
+    pub pose: Pose2,
+    pub twist: Twist2,
+    /// 1 while the robot's motors are driven by a live agent, 0 once cut (dead or removed).
+    pub alive: u8,
+    /// 1 while the body is in the arena (a removed robot's body is gone).
+    pub present: u8,
+    pub _reserved: [u8; 6],
+}
+
+impl RobotTruth {
+    pub const ZERO: Self = Self {
+        pose: Pose2::ZERO,
+        twist: Twist2::ZERO,
+        alive: 0,
+        present: 0,
+        _reserved: [0; 6],
+    };
+}
+
+/// The simulator's ground truth, published every physics step.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("caging::WorldState")]
+pub struct WorldState {
+    /// Physics step index, starting at 0; doubles as the sample's sequence number.
+    pub tick: u64,
+    /// Simulated time in nanoseconds since the start of the run.
+    pub sim_time_ns: u64,
+    /// CLOCK_MONOTONIC (ns) when this truth was published: the origin of every latency.
+    pub truth_stamp_ns: u64,
+    pub object_pose: Pose2,
+    pub object_twist: Twist2,
+    pub robot_count: u32,
+    /// 1 when the object is within the goal tolerance.
+    pub object_at_goal: u8,
+    pub _reserved: [u8; 3],
+    pub robots: [RobotTruth; MAX_ROBOTS],
+}
+
+impl WorldState {
+    pub const ZERO: Self = Self {
+        tick: 0,
+        sim_time_ns: 0,
+        truth_stamp_ns: 0,
+        object_pose: Pose2::ZERO,
+        object_twist: Twist2::ZERO,
+        robot_count: 0,
+        object_at_goal: 0,
+        _reserved: [0; 3],
+        robots: [RobotTruth::ZERO; MAX_ROBOTS],
+    };
+
+    /// The robots that exist in this run (`robot_count` clamped to the array).
+    pub fn robots(&self) -> &[RobotTruth] {
+        &self.robots[..(self.robot_count as usize).min(MAX_ROBOTS)]
+    }
+}
+
+/// What robot `robot_id` believes, from cooperative perception.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("caging::Estimate")]
+pub struct Estimate {
+    /// Per-robot sequence number of this estimate, starting at 0.
+    pub sequence: u64,
+    /// The WorldState tick this estimate derives from.
+    pub truth_tick: u64,
+    /// The WorldState truth stamp this estimate derives from.
+    pub truth_stamp_ns: u64,
+    /// CLOCK_MONOTONIC (ns) when the estimate was published.
+    pub publish_stamp_ns: u64,
+    pub robot_id: u32,
+    pub robot_count: u32,
+    pub own_pose: Pose2,
+    pub object_pose: Pose2,
+    /// Bound (rad) on the object orientation error: the true orientation lies within
+    /// `object_pose.theta ± object_theta_bound` with the configured confidence.
+    pub object_theta_bound: f64,
+    pub own_valid: u8,
+    pub object_valid: u8,
+    pub _reserved: [u8; 6],
+    /// Teammates' poses, indexed by robot id (the own entry mirrors `own_pose`).
+    pub teammates: [Pose2; MAX_ROBOTS],
+    /// 1 where the teammate was seen in this frame; 0 (not seen, dropped out) leaves its pose
+    /// meaningless rather than zero-filled truth.
+    pub teammate_valid: [u8; MAX_ROBOTS],
+}
+
+impl Estimate {
+    pub const ZERO: Self = Self {
+        sequence: 0,
+        truth_tick: 0,
+        truth_stamp_ns: 0,
+        publish_stamp_ns: 0,
+        robot_id: 0,
+        robot_count: 0,
+        own_pose: Pose2::ZERO,
+        object_pose: Pose2::ZERO,
+        object_theta_bound: 0.0,
+        own_valid: 0,
+        object_valid: 0,
+        _reserved: [0; 6],
+        teammates: [Pose2::ZERO; MAX_ROBOTS],
+        teammate_valid: [0; MAX_ROBOTS],
+    };
+}
+
+/// How world-sim reads a [`Control`] command.
+#[repr(u8)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DriveKind {
+    /// `command.vx, command.vy` in the world frame; `omega` turns the body.
+    Holonomic = 0,
+    /// `command.vx` forward speed along the heading, `omega` turn rate; `vy` must be 0.
+    DifferentialDrive = 1,
+}
+
+impl DriveKind {
+    pub fn from_u8(value: u8) -> Option<Self> {
+        match value {
+            0 => Some(Self::Holonomic),
+            1 => Some(Self::DifferentialDrive),
+            _ => None,
+        }
+    }
+}
+
+/// Robot `robot_id`'s velocity command, answering one Estimate.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("caging::Control")]
+pub struct Control {
+    pub sequence: u64,
+    /// The Estimate sequence this command answers.
+    pub estimate_sequence: u64,
+    /// The truth stamp of that Estimate (end-to-end latency origin).
+    pub truth_stamp_ns: u64,
+    /// The WorldState tick of that Estimate (lockstep answers name the tick they answer).
+    pub truth_tick: u64,
+    /// CLOCK_MONOTONIC (ns) when the command was published.
+    pub publish_stamp_ns: u64,
+    pub robot_id: u32,
+    /// `caging_core::Mode` as u8.
+    pub mode: u8,
+    /// [`DriveKind`] as u8.
+    pub drive: u8,
+    pub _reserved: [u8; 2],
+    pub command: Twist2,
+}
+
+impl Control {
+    pub const ZERO: Self = Self {
+        sequence: 0,
+        estimate_sequence: 0,
+        truth_stamp_ns: 0,
+        truth_tick: 0,
+        publish_stamp_ns: 0,
+        robot_id: 0,
+        mode: 0,
+        drive: 0,
+        _reserved: [0; 2],
+        command: Twist2::ZERO,
+    };
+}
+
+/// Loop statistics an agent reports with every status.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("caging::LoopStats")]
+pub struct LoopStats {
+    pub cycles: u64,
+    pub overruns: u64,
+    pub compute_ns_last: u64,
+    pub compute_ns_max: u64,
+    pub wake_late_ns_last: u64,
+    pub wake_late_ns_max: u64,
+    /// Samples this agent rejected on receipt (NaN, absurd values, wrong ids).
+    pub rejected_samples: u64,
+}
+
+/// Robot `robot_id`'s mode, ring view and closure claim; also its heartbeat.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("caging::AgentStatus")]
+pub struct AgentStatus {
+    pub sequence: u64,
+    /// CLOCK_MONOTONIC (ns) when published: teammates judge liveness by it.
+    pub stamp_ns: u64,
+    pub estimate_sequence: u64,
+    pub truth_tick: u64,
+    pub robot_id: u32,
+    /// `caging_core::Mode` as u8.
+    pub mode: u8,
+    /// 1 when this agent's own closure test passes.
+    pub closure_claimed: u8,
+    /// 1 when this agent's inputs (estimate fresh and valid) were usable this cycle.
+    pub inputs_valid: u8,
+    pub _reserved: u8,
+    /// Ring neighbours by robot id, -1 when there is no ring (fewer than 3 alive).
+    pub left_neighbour: i32,
+    pub right_neighbour: i32,
+    /// −G against each neighbour: positive means overlapping with that margin (m).
+    pub margin_left: f64,
+    pub margin_right: f64,
+    /// Smallest angular slack (rad) of the local winding condition.
+    pub winding_margin: f64,
+    pub loop_stats: LoopStats,
+    /// 1 for each teammate this agent counts as alive in its ring.
+    pub alive_view: [u8; MAX_ROBOTS],
+}
+
+impl AgentStatus {
+    pub const ZERO: Self = Self {
+        sequence: 0,
+        stamp_ns: 0,
+        estimate_sequence: 0,
+        truth_tick: 0,
+        robot_id: 0,
+        mode: 0,
+        closure_claimed: 0,
+        inputs_valid: 0,
+        _reserved: 0,
+        left_neighbour: -1,
+        right_neighbour: -1,
+        margin_left: 0.0,
+        margin_right: 0.0,
+        winding_margin: 0.0,
+        loop_stats: LoopStats {
+            cycles: 0,
+            overruns: 0,
+            compute_ns_last: 0,
+            compute_ns_max: 0,
+            wake_late_ns_last: 0,
+            wake_late_ns_max: 0,
+            rejected_samples: 0,
+        },
+        alive_view: [0; MAX_ROBOTS],
+    };
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use core::mem::{align_of, size_of};
+
+    #[test]
+    fn sample_layouts_are_fixed_and_padding_free() {
+        assert_eq!(size_of::<Pose2>(), 24);
+        assert_eq!(size_of::<Twist2>(), 24);
+        assert_eq!(size_of::<RobotTruth>(), 56);
+        assert_eq!(
+            size_of::<WorldState>(),
+            3 * 8 + 24 + 24 + 8 + 56 * MAX_ROBOTS
+        );
+        assert_eq!(
+            size_of::<Estimate>(),
+            4 * 8 + 8 + 24 + 24 + 8 + 8 + 25 * MAX_ROBOTS
+        );
+        assert_eq!(size_of::<Control>(), 5 * 8 + 8 + 24);
+        assert_eq!(size_of::<LoopStats>(), 7 * 8);
+        assert_eq!(
+            size_of::<AgentStatus>(),
+            4 * 8 + 8 + 8 + 3 * 8 + 56 + MAX_ROBOTS
+        );
+        for align in [
+            align_of::<WorldState>(),
+            align_of::<Estimate>(),
+            align_of::<Control>(),
+            align_of::<AgentStatus>(),
+        ] {
+            assert_eq!(align, 8);
+        }
+    }
+
+    #[test]
+    fn type_names_are_stable_across_processes() {
+        use iceoryx2::prelude::ZeroCopySend;
+        // SAFETY: type_name only returns the string given in the derive attribute.
+        unsafe {
+            assert_eq!(WorldState::type_name(), "caging::WorldState");
+            assert_eq!(Estimate::type_name(), "caging::Estimate");
+            assert_eq!(Control::type_name(), "caging::Control");
+            assert_eq!(AgentStatus::type_name(), "caging::AgentStatus");
+        }
+    }
+}
