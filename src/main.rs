@@ -1,1 +1,171 @@
-fn main() {}
+//! `caging`: run, check and inspect caging scenarios.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use caging::faults::{FaultKind, parse_chaos, parse_kill, parse_timed};
+use caging::run::{RunOptions, default_out_dir, run};
+use caging_runtime::{ResolvedScenario, Scenario, shutdown};
+use clap::{Parser, Subcommand};
+
+/// Decentralized multi-robot caging on a zero-copy shared-memory runtime.
+#[derive(Parser, Debug)]
+#[command(version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand, Debug)]
+enum Cmd {
+    /// Run a scenario as one process group (the built-in default when none is given).
+    Run(RunArgs),
+    /// Validate a scenario and print its resolved values.
+    Check {
+        /// Scenario file (TOML).
+        scenario: PathBuf,
+    },
+}
+
+#[derive(clap::Args, Debug)]
+struct RunArgs {
+    /// Scenario file (TOML); without it, the built-in default (scenarios/default.toml).
+    scenario: Option<PathBuf>,
+    /// Run folder for report.json, trace.csv, plots and logs (default: runs/<timestamp>-<name>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Override the scenario's seed (noise, dropouts, start jitter, chaos).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// SIGKILL a process at T seconds: NAME@T, NAME = robot-<i>, world-sim or vision-stub.
+    #[arg(long, value_name = "NAME@T")]
+    kill: Vec<String>,
+    /// SIGSTOP a process at T and SIGCONT it at T + D: NAME@T:D.
+    #[arg(long, value_name = "NAME@T:D")]
+    stall: Vec<String>,
+    /// Make robot i's estimates carry NaN/absurd values from T for D seconds: robot-<i>@T:D.
+    #[arg(long, value_name = "robot-<i>@T:D")]
+    corrupt: Vec<String>,
+    /// Kill K (default 1) random agents at seeded random times, never below 3 alive: SEED[:K].
+    #[arg(long, value_name = "SEED[:K]")]
+    chaos: Option<String>,
+    /// Print only the final summary.
+    #[arg(long)]
+    quiet: bool,
+}
+
+const USAGE_ERROR: u8 = 2;
+
+fn load(path: Option<&PathBuf>, seed: Option<u64>) -> Result<ResolvedScenario, String> {
+    let mut scenario = match path {
+        Some(p) => Scenario::from_file(p).map_err(|e| e.to_string())?,
+        None => Scenario::builtin_default(),
+    };
+    if let Some(seed) = seed {
+        scenario.seed = seed;
+    }
+    scenario.resolve().map_err(|e| e.to_string())
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    match cli.command {
+        Cmd::Check { scenario } => match load(Some(&scenario), None) {
+            Ok(resolved) => {
+                println!("{} is valid. Resolved values:\n", scenario.display());
+                println!("{}", resolved.scenario.to_toml());
+                println!("# derived");
+                println!("object_vertices_m = {:?}", resolved.object_vertices);
+                println!(
+                    "robot_footprint_vertices_m = {:?}",
+                    resolved.robot_footprint_vertices
+                );
+                println!("robot_starts = {:?}", resolved.robot_starts);
+                println!("perception_latency_ticks = {}", resolved.latency_ticks);
+                for (i, t) in resolved.agent_timing.iter().enumerate() {
+                    println!(
+                        "agent robot-{i}: period {} ms, budget {} ms, overrun policy {:?}",
+                        t.period_ms, t.budget_ms, t.overrun_policy
+                    );
+                }
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("caging check: {e}");
+                ExitCode::from(USAGE_ERROR)
+            }
+        },
+        Cmd::Run(args) => {
+            let resolved = match load(args.scenario.as_ref(), args.seed) {
+                Ok(r) => r,
+                Err(e) => {
+                    eprintln!("caging run: {e}");
+                    return ExitCode::from(USAGE_ERROR);
+                }
+            };
+            let n = resolved.robot_count();
+            let mut faults = Vec::new();
+            let parsed = args
+                .kill
+                .iter()
+                .map(|v| parse_kill(v, n))
+                .chain(
+                    args.stall
+                        .iter()
+                        .map(|v| parse_timed("--stall", FaultKind::Stall, v, n)),
+                )
+                .chain(
+                    args.corrupt
+                        .iter()
+                        .map(|v| parse_timed("--corrupt", FaultKind::Corrupt, v, n)),
+                );
+            for f in parsed {
+                match f {
+                    Ok(f) => faults.push(f),
+                    Err(e) => {
+                        eprintln!("caging run: {e}");
+                        return ExitCode::from(USAGE_ERROR);
+                    }
+                }
+            }
+            if let Some(chaos) = &args.chaos {
+                let killed = faults
+                    .iter()
+                    .filter(|f| f.kind == FaultKind::Kill && f.target.starts_with("robot-"))
+                    .count();
+                match parse_chaos(chaos, n, resolved.scenario.time_limit_s, killed) {
+                    Ok(more) => faults.extend(more),
+                    Err(e) => {
+                        eprintln!("caging run: {e}");
+                        return ExitCode::from(USAGE_ERROR);
+                    }
+                }
+            }
+            if let Err(e) = shutdown::install_termination_handler() {
+                eprintln!("caging run: cannot install the signal handler: {e}");
+                return ExitCode::FAILURE;
+            }
+            let out = args
+                .out
+                .unwrap_or_else(|| default_out_dir(&resolved.scenario.name));
+            match run(RunOptions {
+                resolved,
+                out,
+                faults,
+                quiet: args.quiet,
+            }) {
+                Ok(code) => ExitCode::from(code as u8),
+                Err(e) => {
+                    eprintln!("caging run: {e:#}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
+    }
+}

@@ -1,1 +1,320 @@
-//! robot-agent
+//! One robot's decision making: newest estimate → ring neighbours → closure test →
+//! switched controller → Control and AgentStatus. [`Agent::cycle`] is the whole per-cycle
+//! logic, free of I/O and allocation, so tests drive it one cycle at a time; [`process`] wraps
+//! it in ports, threads and the real-time loop.
+
+pub mod process;
+
+use caging_core::{
+    Command, ControlInput, Controller, ConvexPolygon, Kinematics, Mode, ObjectEstimate, Pose,
+    RobotShape,
+};
+use caging_runtime::scenario::{Footprint, Kinematics as ScenarioKinematics};
+use caging_runtime::{
+    AgentStatus, Control, DriveKind, Estimate, LoopStats, MAX_ROBOTS, OverrunAction,
+    ResolvedScenario,
+};
+use glam::DVec2;
+
+#[derive(Debug, thiserror::Error)]
+pub enum AgentError {
+    #[error("robot index {robot} is out of range: the scenario has {count} robots")]
+    RobotOutOfRange { robot: usize, count: usize },
+    #[error("controller configuration rejected")]
+    Controller(#[from] caging_core::ConfigError),
+}
+
+/// Timing bounds of the agent's judgement, in nanoseconds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Staleness {
+    /// An estimate whose truth is older than this is not acted on.
+    pub estimate_ns: u64,
+    /// A teammate whose status is older than this is lost.
+    pub heartbeat_ns: u64,
+    /// Teammates never heard from count as present for this long after start, so the ring
+    /// forms before every agent has published.
+    pub startup_grace_ns: u64,
+}
+
+/// What one agent knows about one teammate between cycles.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Teammate {
+    last_status_ns: u64,
+    seen: bool,
+    closure_claimed: bool,
+    /// Its iceoryx2 node was seen dead (from the scanner thread).
+    dead: bool,
+    last_pose: Pose,
+    pose_seen_ns: u64,
+}
+
+/// The outputs of one cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CycleOutput {
+    pub control: Control,
+    pub status: AgentStatus,
+    pub mode: Mode,
+}
+
+pub struct Agent {
+    robot: usize,
+    robot_count: usize,
+    controller: Controller,
+    drive: DriveKind,
+    staleness: Staleness,
+    goal: DVec2,
+    goal_tolerance: f64,
+    object_omega_max: f64,
+    period_ns: u64,
+    started_ns: u64,
+    last_estimate: Option<Estimate>,
+    teammates: [Teammate; MAX_ROBOTS],
+    input: ControlInput,
+    control_sequence: u64,
+    status_sequence: u64,
+    /// Cycles still to hold SafeStop after an overrun under the safe-stop policy.
+    safe_stop_hold: u32,
+    /// Times this agent noticed it had been stalled (a wake-up gap beyond the heartbeat bound).
+    gaps_noticed: u64,
+}
+
+/// The robot shape the closure test uses for the scenario's footprint.
+pub fn robot_shape(resolved: &ResolvedScenario) -> RobotShape {
+    match &resolved.robot_footprint {
+        Footprint::Disc { radius_m } => RobotShape::Disc { radius: *radius_m },
+        Footprint::Polygon { vertices } => RobotShape::Polygon(
+            ConvexPolygon::new(vertices.iter().map(|v| DVec2::new(v[0], v[1])).collect())
+                .expect("validated when the scenario was resolved"),
+        ),
+    }
+}
+
+impl Agent {
+    pub fn new(resolved: &ResolvedScenario, robot: usize, now_ns: u64) -> Result<Self, AgentError> {
+        let count = resolved.robot_count();
+        if robot >= count {
+            return Err(AgentError::RobotOutOfRange { robot, count });
+        }
+        let s = &resolved.scenario;
+        let kinematics = match s.robots.kinematics {
+            ScenarioKinematics::Holonomic => Kinematics::Holonomic,
+            ScenarioKinematics::DifferentialDrive => Kinematics::DifferentialDrive,
+        };
+        let controller = Controller::new(
+            resolved.controller_config(),
+            &resolved.object_polygon(),
+            robot_shape(resolved),
+            kinematics,
+        )?;
+        let ms = |v: f64| (v * 1e6) as u64;
+        Ok(Self {
+            robot,
+            robot_count: count,
+            controller,
+            drive: match kinematics {
+                Kinematics::Holonomic => DriveKind::Holonomic,
+                Kinematics::DifferentialDrive => DriveKind::DifferentialDrive,
+            },
+            staleness: Staleness {
+                estimate_ns: ms(s.agents.estimate_stale_ms),
+                heartbeat_ns: ms(s.agents.heartbeat_stale_ms),
+                startup_grace_ns: 2_000_000_000,
+            },
+            goal: resolved.goal(),
+            goal_tolerance: s.goal.tolerance_m,
+            object_omega_max: s.controller.object_omega_max_rps,
+            period_ns: ms(resolved.agent_timing[robot].period_ms),
+            started_ns: now_ns,
+            last_estimate: None,
+            teammates: [Teammate::default(); MAX_ROBOTS],
+            input: ControlInput::default(),
+            control_sequence: 0,
+            status_sequence: 0,
+            safe_stop_hold: 0,
+            gaps_noticed: 0,
+        })
+    }
+
+    pub fn robot(&self) -> usize {
+        self.robot
+    }
+
+    pub fn gaps_noticed(&self) -> u64 {
+        self.gaps_noticed
+    }
+
+    /// A new valid estimate for this robot arrived.
+    pub fn on_estimate(&mut self, estimate: &Estimate, now_ns: u64) {
+        if estimate.robot_id as usize != self.robot {
+            return;
+        }
+        for k in 0..self.robot_count {
+            if estimate.teammate_valid[k] == 1 {
+                let p = estimate.teammates[k];
+                self.teammates[k].last_pose = Pose::new(p.position(), p.theta);
+                self.teammates[k].pose_seen_ns = now_ns;
+            }
+        }
+        self.last_estimate = Some(*estimate);
+    }
+
+    /// A teammate's status arrived (our own is ignored).
+    pub fn on_status(&mut self, status: &AgentStatus) {
+        let k = status.robot_id as usize;
+        if k == self.robot || k >= self.robot_count {
+            return;
+        }
+        let t = &mut self.teammates[k];
+        // Stamps from another process's clock reading are monotonic too; keep the newest.
+        if status.stamp_ns >= t.last_status_ns {
+            t.last_status_ns = status.stamp_ns;
+            t.seen = true;
+            t.closure_claimed = status.closure_claimed == 1;
+        }
+    }
+
+    /// The scanner thread saw teammate `k`'s node dead (or gone after being alive).
+    pub fn on_teammate_dead(&mut self, k: usize) {
+        if k < self.robot_count && k != self.robot {
+            self.teammates[k].dead = true;
+        }
+    }
+
+    fn teammate_alive(&self, k: usize, now_ns: u64) -> bool {
+        let t = &self.teammates[k];
+        if t.dead {
+            return false;
+        }
+        if !t.seen {
+            return now_ns.saturating_sub(self.started_ns) < self.staleness.startup_grace_ns;
+        }
+        now_ns.saturating_sub(t.last_status_ns) <= self.staleness.heartbeat_ns
+    }
+
+    /// One cycle: decide from what is known now. `wake_late_ns` is how late this cycle woke
+    /// (a gap far beyond the period means this process was stalled); `overrun` is the loop's
+    /// verdict on the previous cycle; `rejected_this_cycle` says an estimate was rejected by
+    /// validation since the last cycle.
+    pub fn cycle(
+        &mut self,
+        now_ns: u64,
+        wake_late_ns: u64,
+        overrun: OverrunAction,
+        rejected_this_cycle: bool,
+        loop_stats: LoopStats,
+    ) -> CycleOutput {
+        if overrun == OverrunAction::SafeStop {
+            self.safe_stop_hold = 2;
+        }
+        let stalled = wake_late_ns > self.staleness.heartbeat_ns;
+        if stalled {
+            // Our teammates dropped us while we were stopped; take one safe cycle, then
+            // re-enter through Enclose/Approach from fresh estimates.
+            self.gaps_noticed += 1;
+        }
+
+        let estimate = self.last_estimate;
+        let fresh = estimate.is_some_and(|e| {
+            now_ns.saturating_sub(e.truth_stamp_ns) <= self.staleness.estimate_ns
+                && e.own_valid == 1
+                && e.object_valid == 1
+        });
+        let inputs_valid = fresh && !rejected_this_cycle && !stalled && self.safe_stop_hold == 0;
+        self.safe_stop_hold = self.safe_stop_hold.saturating_sub(1);
+
+        let mut alive_view = [0u8; MAX_ROBOTS];
+        let mut input = self.input;
+        input.own_index = self.robot;
+        input.inputs_valid = inputs_valid;
+        let mut team_closed = true;
+        if let Some(e) = estimate {
+            input.own = Pose::new(e.own_pose.position(), e.own_pose.theta);
+            // Δ covers the estimate's error bound plus how far the object can turn before the
+            // next estimate is acted on (paper section 3.3: Δ = ω_max·ΔT).
+            let horizon_s = (now_ns.saturating_sub(e.truth_stamp_ns) + self.period_ns) as f64 / 1e9;
+            input.object = ObjectEstimate {
+                position: e.object_pose.position(),
+                theta: e.object_pose.theta,
+                delta: (e.object_theta_bound + self.object_omega_max * horizon_s)
+                    .min(core::f64::consts::PI),
+            };
+            input.object_at_goal =
+                (e.object_pose.position() - self.goal).length() <= self.goal_tolerance;
+        }
+        for k in 0..self.robot_count {
+            let alive = if k == self.robot {
+                true
+            } else {
+                let t = &self.teammates[k];
+                // A pose never seen, or not seen for longer than a heartbeat, is unusable.
+                let pose_fresh = t.pose_seen_ns != 0
+                    && now_ns.saturating_sub(t.pose_seen_ns)
+                        <= self.staleness.heartbeat_ns.max(self.staleness.estimate_ns);
+                self.teammate_alive(k, now_ns) && pose_fresh
+            };
+            if alive {
+                alive_view[k] = 1;
+                if k != self.robot {
+                    team_closed &= self.teammates[k].closure_claimed;
+                }
+            }
+            input.valid[k] = alive;
+            input.teammates[k] = if k == self.robot {
+                input.own
+            } else {
+                self.teammates[k].last_pose
+            };
+        }
+        input.team_closed = team_closed;
+        self.input = input;
+
+        let out = self.controller.step(&self.input);
+        let (vx, vy, omega) = match out.command {
+            Command::Velocity(v) => (v.x, v.y, 0.0),
+            Command::Unicycle { v, omega } => (v, 0.0, omega),
+        };
+        let (estimate_sequence, truth_stamp_ns, truth_tick) =
+            estimate.map_or((0, 0, 0), |e| (e.sequence, e.truth_stamp_ns, e.truth_tick));
+        let control = Control {
+            sequence: self.control_sequence,
+            estimate_sequence,
+            truth_stamp_ns,
+            truth_tick,
+            publish_stamp_ns: now_ns,
+            robot_id: self.robot as u32,
+            mode: out.mode as u8,
+            drive: self.drive as u8,
+            _reserved: [0; 2],
+            command: caging_runtime::Twist2 { vx, vy, omega },
+        };
+        self.control_sequence += 1;
+        let (left, right) = out
+            .neighbours
+            .map_or((-1, -1), |(l, r)| (l as i32, r as i32));
+        let finite_or = |v: f64, fallback: f64| if v.is_finite() { v } else { fallback };
+        let status = AgentStatus {
+            sequence: self.status_sequence,
+            stamp_ns: now_ns,
+            estimate_sequence,
+            truth_tick,
+            robot_id: self.robot as u32,
+            mode: out.mode as u8,
+            closure_claimed: u8::from(out.mode.claims_closure() && out.closure.closed),
+            inputs_valid: u8::from(inputs_valid),
+            _reserved: 0,
+            left_neighbour: left,
+            right_neighbour: right,
+            margin_left: finite_or(out.closure.margin_left, 0.0).clamp(-1e4, 1e4),
+            margin_right: finite_or(out.closure.margin_right, 0.0).clamp(-1e4, 1e4),
+            winding_margin: finite_or(out.closure.winding_margin, 0.0).clamp(-1e4, 1e4),
+            loop_stats,
+            alive_view,
+        };
+        self.status_sequence += 1;
+        CycleOutput {
+            control,
+            status,
+            mode: out.mode,
+        }
+    }
+}

@@ -8,7 +8,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use caging_core::{ConvexPolygon, MAX_ROBOTS};
+use caging_core::{ConfigError, ControllerConfig, ConvexPolygon, MAX_ROBOTS};
 use glam::DVec2;
 use serde::{Deserialize, Serialize};
 
@@ -372,7 +372,7 @@ mod defaults {
         0.1
     }
     pub fn max_speed() -> f64 {
-        0.3
+        0.4
     }
     pub fn max_accel() -> f64 {
         2.0
@@ -384,7 +384,7 @@ mod defaults {
         4.0
     }
     pub fn k1() -> f64 {
-        0.3
+        0.12
     }
     pub fn k2() -> f64 {
         0.15
@@ -549,6 +549,24 @@ impl ResolvedScenario {
 
     pub fn goal(&self) -> DVec2 {
         DVec2::new(self.scenario.goal.x, self.scenario.goal.y)
+    }
+
+    /// The switched controller's configuration (caging-core) this scenario asks for.
+    pub fn controller_config(&self) -> ControllerConfig {
+        let s = &self.scenario;
+        ControllerConfig {
+            k1: s.controller.k1,
+            k2: s.controller.k2,
+            delta1: s.controller.delta1_m,
+            delta2: s.controller.delta2_m,
+            hysteresis: s.controller.hysteresis_m,
+            max_speed: s.robots.max_speed_mps,
+            max_turn_rate: s.robots.max_turn_rate_rps,
+            lookahead: s.controller.lookahead_m,
+            goal: self.goal(),
+            goal_tolerance: s.goal.tolerance_m,
+            ..ControllerConfig::default()
+        }
     }
 }
 
@@ -740,7 +758,7 @@ impl Scenario {
         }
         let latency_ticks = (p.latency_ms * w.rate_hz / 1e3).round() as u64;
 
-        Ok(ResolvedScenario {
+        let resolved = ResolvedScenario {
             scenario: self.clone(),
             object_vertices: to_pairs(object.vertices()),
             robot_footprint_vertices: footprint.outline(),
@@ -748,7 +766,25 @@ impl Scenario {
             robot_starts,
             agent_timing,
             latency_ticks,
-        })
+        };
+        // The controller's own rules (e.g. 2·k1 + k2 ≤ max speed, Proposition 4) are checked
+        // here too, so `caging check` catches them before anything starts.
+        resolved.controller_config().validate().map_err(|e| {
+            let field = match &e {
+                ConfigError::GainsExceedSpeed { .. } => {
+                    "controller.k1 / controller.k2 / robots.max_speed_mps"
+                }
+                ConfigError::Thresholds { .. } => "controller.delta2_m",
+                ConfigError::Hysteresis { .. } => "controller.hysteresis_m",
+                _ => "controller",
+            };
+            let value = match &e {
+                ConfigError::GainsExceedSpeed { sum, .. } => format!("2·k1 + k2 = {sum}"),
+                _ => format!("{:?}", self.controller),
+            };
+            invalid(field, value, e.to_string())
+        })?;
+        Ok(resolved)
     }
 
     fn start_poses(&self) -> Result<Vec<[f64; 3]>, ScenarioError> {
@@ -930,7 +966,7 @@ mod tests {
             "agents.budget_ms"
         );
         assert_eq!(
-            error_field(&default_with("k1 = 0.3", "k1 = nan")),
+            error_field(&default_with("k1 = 0.12", "k1 = nan")),
             "controller.k1"
         );
     }

@@ -1,0 +1,234 @@
+//! Fault injection options (`--kill`, `--stall`, `--corrupt`, `--chaos`) and their schedule.
+
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FaultKind {
+    Kill,
+    Stall,
+    Corrupt,
+}
+
+/// One planned fault.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FaultSpec {
+    pub kind: FaultKind,
+    /// `robot-<i>`, `world-sim` or `vision-stub`.
+    pub target: String,
+    /// Seconds from the start of the run.
+    pub at_s: f64,
+    /// Stall and corrupt: how long (s).
+    pub duration_s: Option<f64>,
+}
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum FaultError {
+    #[error("{option} {value:?}: {reason}")]
+    Invalid {
+        option: &'static str,
+        value: String,
+        reason: String,
+    },
+}
+
+fn invalid(option: &'static str, value: &str, reason: impl Into<String>) -> FaultError {
+    FaultError::Invalid {
+        option,
+        value: value.to_string(),
+        reason: reason.into(),
+    }
+}
+
+fn seconds(option: &'static str, whole: &str, text: &str, what: &str) -> Result<f64, FaultError> {
+    let v: f64 = text.parse().map_err(|_| {
+        invalid(
+            option,
+            whole,
+            format!("{what} {text:?} is not a number of seconds"),
+        )
+    })?;
+    if !v.is_finite() || v < 0.0 {
+        return Err(invalid(
+            option,
+            whole,
+            format!("{what} must be a finite, non-negative number of seconds"),
+        ));
+    }
+    Ok(v)
+}
+
+/// Checks that `name` is a process of a run with `robots` robots.
+fn check_target(
+    option: &'static str,
+    whole: &str,
+    name: &str,
+    robots: usize,
+    agents_only: bool,
+) -> Result<(), FaultError> {
+    if let Some(index) = name.strip_prefix("robot-") {
+        let i: usize = index
+            .parse()
+            .map_err(|_| invalid(option, whole, format!("{name:?} is not robot-<index>")))?;
+        if i >= robots {
+            return Err(invalid(
+                option,
+                whole,
+                format!(
+                    "robot index {i} is out of range: the run has robots 0 to {}",
+                    robots - 1
+                ),
+            ));
+        }
+        return Ok(());
+    }
+    if !agents_only && (name == "world-sim" || name == "vision-stub") {
+        return Ok(());
+    }
+    let allowed = if agents_only {
+        "robot-<i>"
+    } else {
+        "robot-<i>, world-sim or vision-stub"
+    };
+    Err(invalid(
+        option,
+        whole,
+        format!("unknown target {name:?}: use {allowed}"),
+    ))
+}
+
+/// `NAME@T`
+pub fn parse_kill(value: &str, robots: usize) -> Result<FaultSpec, FaultError> {
+    let (name, at) = value
+        .split_once('@')
+        .ok_or_else(|| invalid("--kill", value, "expected NAME@T, e.g. robot-1@5"))?;
+    check_target("--kill", value, name, robots, false)?;
+    Ok(FaultSpec {
+        kind: FaultKind::Kill,
+        target: name.to_string(),
+        at_s: seconds("--kill", value, at, "T")?,
+        duration_s: None,
+    })
+}
+
+/// `NAME@T:D` for `--stall`, `robot-<i>@T:D` for `--corrupt`.
+pub fn parse_timed(
+    option: &'static str,
+    kind: FaultKind,
+    value: &str,
+    robots: usize,
+) -> Result<FaultSpec, FaultError> {
+    let (name, times) = value
+        .split_once('@')
+        .ok_or_else(|| invalid(option, value, "expected NAME@T:D, e.g. robot-1@5:2"))?;
+    let (at, duration) = times.split_once(':').ok_or_else(|| {
+        invalid(
+            option,
+            value,
+            "expected NAME@T:D (start T and duration D in seconds)",
+        )
+    })?;
+    check_target(option, value, name, robots, kind == FaultKind::Corrupt)?;
+    let duration = seconds(option, value, duration, "D")?;
+    if duration <= 0.0 {
+        return Err(invalid(option, value, "D must be positive"));
+    }
+    Ok(FaultSpec {
+        kind,
+        target: name.to_string(),
+        at_s: seconds(option, value, at, "T")?,
+        duration_s: Some(duration),
+    })
+}
+
+/// `SEED[:K]`: K (default 1) agents killed at seeded random times in the first half of the
+/// run's time limit (after 3 s, so the cage can form first), never leaving fewer than 3 alive.
+pub fn parse_chaos(
+    value: &str,
+    robots: usize,
+    time_limit_s: f64,
+    already_killed: usize,
+) -> Result<Vec<FaultSpec>, FaultError> {
+    let (seed, count) = match value.split_once(':') {
+        Some((s, k)) => (s, k),
+        None => (value, "1"),
+    };
+    let seed: u64 = seed
+        .parse()
+        .map_err(|_| invalid("--chaos", value, "SEED must be an unsigned integer"))?;
+    let count: usize = count
+        .parse()
+        .map_err(|_| invalid("--chaos", value, "K must be an unsigned integer"))?;
+    let killable = robots.saturating_sub(3 + already_killed);
+    if count > killable {
+        return Err(invalid(
+            "--chaos",
+            value,
+            format!(
+                "{count} kills would leave fewer than 3 of {robots} robots alive (at most {killable})"
+            ),
+        ));
+    }
+    // xorshift64*: small, stable across crate versions, seeded: the same SEED gives the same
+    // faults forever.
+    let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    let mut next = move || {
+        state ^= state >> 12;
+        state ^= state << 25;
+        state ^= state >> 27;
+        state.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    };
+    let mut victims: Vec<usize> = (0..robots).collect();
+    let mut faults = Vec::new();
+    let window = (time_limit_s * 0.5 - 3.0).max(1.0);
+    for _ in 0..count {
+        let pick = (next() % victims.len() as u64) as usize;
+        let victim = victims.swap_remove(pick);
+        let at = 3.0 + (next() >> 11) as f64 / (1u64 << 53) as f64 * window;
+        faults.push(FaultSpec {
+            kind: FaultKind::Kill,
+            target: format!("robot-{victim}"),
+            at_s: (at * 100.0).round() / 100.0,
+            duration_s: None,
+        });
+    }
+    Ok(faults)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kill_and_stall_options_parse_and_name_bad_parts() {
+        let k = parse_kill("robot-2@4.5", 5).unwrap();
+        assert_eq!((k.target.as_str(), k.at_s), ("robot-2", 4.5));
+        assert!(parse_kill("world-sim@1", 3).is_ok());
+        assert!(
+            parse_kill("robot-5@1", 5)
+                .unwrap_err()
+                .to_string()
+                .contains("out of range")
+        );
+        assert!(parse_kill("robot-1", 5).is_err());
+        assert!(
+            parse_kill("sim@1", 5)
+                .unwrap_err()
+                .to_string()
+                .contains("unknown target")
+        );
+        let s = parse_timed("--stall", FaultKind::Stall, "robot-0@2:1.5", 4).unwrap();
+        assert_eq!(s.duration_s, Some(1.5));
+        assert!(parse_timed("--corrupt", FaultKind::Corrupt, "world-sim@2:1", 4).is_err());
+    }
+
+    #[test]
+    fn chaos_is_reproducible_and_never_goes_below_three() {
+        let a = parse_chaos("7:2", 6, 60.0, 0).unwrap();
+        assert_eq!(a, parse_chaos("7:2", 6, 60.0, 0).unwrap());
+        assert_ne!(a, parse_chaos("8:2", 6, 60.0, 0).unwrap());
+        assert_ne!(a[0].target, a[1].target);
+        assert!(parse_chaos("7:3", 5, 60.0, 0).is_err());
+        assert!(parse_chaos("7:1", 4, 60.0, 1).is_err());
+    }
+}

@@ -1,0 +1,9 @@
+//! The `caging` launcher: reads a scenario, starts world-sim, vision-stub and one robot-agent
+//! per robot as one process group, supervises and records the run, injects faults on request,
+//! and writes the report, trace and plots.
+
+pub mod faults;
+pub mod plots;
+pub mod report;
+pub mod run;
+pub mod supervisor;

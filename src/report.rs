@@ -1,0 +1,167 @@
+//! What a run writes: `report.json` and `trace.csv`.
+
+use std::io::Write;
+use std::path::Path;
+
+use caging_runtime::rt_loop::Percentiles;
+use serde::{Deserialize, Serialize};
+
+use crate::faults::FaultKind;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    GoalReached,
+    Timeout,
+    ClosureLost,
+    Aborted,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, Default)]
+pub struct ClosureStats {
+    /// Sim time (s) at which every alive agent first claimed closure.
+    pub first_established_s: Option<f64>,
+    /// Share of monitored ticks on which every alive agent claimed closure.
+    pub claimed_fraction: f64,
+    /// Share of monitored ticks on which the truth monitor found the object caged.
+    pub true_fraction: f64,
+    /// From first closure to the end (or goal): share of monitored ticks truly caged.
+    pub true_fraction_since_first: f64,
+    /// Ticks where the team claimed closure but the truth monitor disagreed.
+    pub soundness_violations: u64,
+    /// Sim times (s) of the first few violations.
+    pub violation_times_s: Vec<f64>,
+    pub monitored_ticks: u64,
+    /// Truth is checked on every this-many-th physics tick.
+    pub monitor_every_ticks: u64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, Default)]
+pub struct AgentEntry {
+    pub name: String,
+    pub period_ms: f64,
+    pub budget_ms: f64,
+    pub cycles: u64,
+    pub overruns: u64,
+    pub compute_us: Percentiles,
+    pub wake_late_us: Percentiles,
+    pub rejected_samples: u64,
+    /// `stats_file` when the agent wrote its histograms at exit, `last_status` when it died
+    /// and only its last heartbeat is known (then p50/p99 are absent: 0).
+    pub source: String,
+    pub final_mode: String,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, Default)]
+pub struct LatencyStats {
+    /// Truth stamp → Control received, µs.
+    pub truth_to_control_us: Percentiles,
+    pub samples: u64,
+    /// Where the receive time was taken.
+    pub measured_at: String,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct FaultRecord {
+    pub kind: FaultKind,
+    pub target: String,
+    pub at_s: f64,
+    pub duration_s: Option<f64>,
+    /// Worst over the observers (neighbours for an agent; every agent for world-sim or
+    /// vision-stub, reaching SafeStop): time from injection until they showed it.
+    pub detected_after_ms: Option<f64>,
+    /// From injection until the team claimed closure again.
+    pub recaged_after_s: Option<f64>,
+    /// Truth monitor: caged on every monitored tick from injection to the end of the run.
+    pub caged_throughout: bool,
+    /// Largest distance the object moved (m) between injection and re-caging.
+    pub object_moved_before_recaged_m: Option<f64>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ProcessEntry {
+    pub name: String,
+    pub pid: i32,
+    pub exit: String,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Report {
+    pub outcome: Outcome,
+    pub exit_code: i32,
+    pub reason: String,
+    pub run_id: String,
+    pub wall_time_s: f64,
+    pub sim_time_s: f64,
+    pub time_to_goal_s: Option<f64>,
+    pub final_distance_to_goal_m: f64,
+    pub closure: ClosureStats,
+    pub agents: Vec<AgentEntry>,
+    pub latency: LatencyStats,
+    pub faults: Vec<FaultRecord>,
+    pub processes: Vec<ProcessEntry>,
+    /// Shared-memory files of the run still in /dev/shm after cleanup (should be empty).
+    pub leftover_shm: Vec<String>,
+    pub world_sim: Option<serde_json::Value>,
+    pub vision_stub: Option<serde_json::Value>,
+    pub scenario: serde_json::Value,
+}
+
+impl Report {
+    pub fn write(&self, path: &Path) -> anyhow::Result<()> {
+        std::fs::write(path, serde_json::to_string_pretty(self)?)
+            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))
+    }
+}
+
+/// One row of `trace.csv`.
+#[derive(Debug, Clone)]
+pub struct TraceRow {
+    pub t: f64,
+    pub object: [f64; 3],
+    pub robots: Vec<TraceRobot>,
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct TraceRobot {
+    pub pose: [f64; 3],
+    pub alive: bool,
+    pub mode: &'static str,
+    pub closed: bool,
+}
+
+pub fn write_trace(path: &Path, robots: usize, rows: &[TraceRow]) -> anyhow::Result<()> {
+    let file = std::fs::File::create(path)
+        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
+    let mut out = std::io::BufWriter::new(file);
+    write!(out, "t,obj_x,obj_y,obj_th")?;
+    for i in 0..robots {
+        write!(
+            out,
+            ",r{i}_x,r{i}_y,r{i}_th,r{i}_alive,r{i}_mode,r{i}_closed"
+        )?;
+    }
+    writeln!(out)?;
+    for row in rows {
+        write!(
+            out,
+            "{:.4},{:.6},{:.6},{:.6}",
+            row.t, row.object[0], row.object[1], row.object[2]
+        )?;
+        for r in &row.robots {
+            write!(
+                out,
+                ",{:.6},{:.6},{:.6},{},{},{}",
+                r.pose[0],
+                r.pose[1],
+                r.pose[2],
+                u8::from(r.alive),
+                r.mode,
+                u8::from(r.closed)
+            )?;
+        }
+        writeln!(out)?;
+    }
+    out.flush()?;
+    Ok(())
+}
