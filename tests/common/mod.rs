@@ -1,0 +1,105 @@
+//! Shared by the launcher's process tests: run `caging`, read what it wrote, check leftovers.
+#![allow(dead_code)] // each test binary uses a different part
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::{Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+/// Process-group tests run one at a time: on a 2-core machine two groups would starve each
+/// other's real-time loops. Every such test holds this lock for its whole run (test binaries
+/// themselves run one after another under `cargo test`).
+static PROCESS_GROUP_LOCK: Mutex<()> = Mutex::new(());
+
+pub fn one_group_at_a_time() -> MutexGuard<'static, ()> {
+    PROCESS_GROUP_LOCK.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+pub fn caging() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_caging"));
+    c.env("RUST_LOG", "warn");
+    c
+}
+
+pub fn scenario(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios").join(name)
+}
+
+/// A fresh, empty folder under the target dir for one test's run.
+pub fn out_dir(test: &str) -> PathBuf {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("{test}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+/// Waits for a child with a watchdog: a hung run fails the test instead of hanging it.
+pub fn wait_with_watchdog(mut child: Child, limit: Duration) -> Output {
+    let deadline = Instant::now() + limit;
+    loop {
+        if child.try_wait().expect("poll caging").is_some() {
+            return child.wait_with_output().expect("collect caging output");
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            let out = child.wait_with_output().expect("collect caging output");
+            panic!(
+                "caging did not finish within {limit:?}; stderr:\n{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+pub fn run_caging(args: &[&str], limit: Duration) -> Output {
+    let child = caging()
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start caging");
+    wait_with_watchdog(child, limit)
+}
+
+pub fn read_report(out: &Path) -> serde_json::Value {
+    let path = out.join("report.json");
+    let text = std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    serde_json::from_str(&text).expect("report.json is JSON")
+}
+
+/// Shared-memory files in /dev/shm of this run (by the run id's prefix).
+pub fn shm_of_run(run_id: &str) -> Vec<String> {
+    let prefix = format!("cg_{run_id}_");
+    std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.filter_map(|e| e.ok())
+                .map(|e| e.file_name().to_string_lossy().to_string())
+                .filter(|n| n.starts_with(&prefix))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+pub fn process_exists(pid: i64) -> bool {
+    // A zombie still has a /proc entry but state Z; a reaped process has none.
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .map(|s| !s.contains(") Z "))
+        .unwrap_or(false)
+}
+
+/// Every child the report lists was reaped and no longer exists; nothing of the run is left
+/// in /dev/shm.
+pub fn assert_clean(report: &serde_json::Value) {
+    let run_id = report["run_id"].as_str().expect("run_id");
+    let processes = report["processes"].as_array().expect("processes");
+    assert!(!processes.is_empty());
+    for p in processes {
+        assert_ne!(p["exit"], "unknown", "{} was not reaped", p["name"]);
+        assert!(!process_exists(p["pid"].as_i64().unwrap()), "{} still exists", p["name"]);
+    }
+    assert_eq!(report["leftover_shm"].as_array().map(Vec::len), Some(0));
+    assert!(shm_of_run(run_id).is_empty(), "left in /dev/shm: {:?}", shm_of_run(run_id));
+    let root = Path::new("/tmp/caging-iox2").join(run_id);
+    assert!(!root.exists(), "{} left behind", root.display());
+}

@@ -1,0 +1,103 @@
+//! The main job, end to end: `caging run` launches the real world-sim, vision-stub and agent
+//! processes, and the team cages the object and carries it to the goal.
+
+mod common;
+
+use std::time::Duration;
+
+use common::*;
+
+/// Runs a scenario to its end and asserts the mission's promises.
+fn reaches_goal_with_closure_held(scenario_file: Option<&str>, test: &str) {
+    let _group = one_group_at_a_time();
+    let out = out_dir(test);
+    let out_arg = out.to_str().unwrap().to_string();
+    let mut args = vec!["run", "--quiet", "--out", &out_arg];
+    let path;
+    if let Some(name) = scenario_file {
+        path = scenario(name);
+        args.push(path.to_str().unwrap());
+    }
+    let output = run_caging(&args, Duration::from_secs(240));
+    let report = read_report(&out);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(
+        report["outcome"], "goal_reached",
+        "reason: {}\nstderr: {stderr}",
+        report["reason"]
+    );
+    assert_eq!(output.status.code(), Some(0), "stderr: {stderr}");
+    let closure = &report["closure"];
+    assert!(closure["first_established_s"].as_f64().is_some());
+    assert_eq!(closure["soundness_violations"], 0, "{closure}");
+    assert_eq!(
+        closure["true_fraction_since_first"].as_f64(),
+        Some(1.0),
+        "the truth monitor found the object uncaged after first closure: {closure}"
+    );
+    assert!(report["time_to_goal_s"].as_f64().unwrap() > 0.0);
+    for agent in report["agents"].as_array().unwrap() {
+        assert!(agent["cycles"].as_u64().unwrap() > 100, "{agent}");
+        assert_eq!(agent["source"], "stats_file", "{agent}");
+    }
+    for file in ["trace.csv", "trajectory.svg", "loops.svg", "scenario.toml"] {
+        assert!(out.join(file).is_file(), "{file} missing");
+    }
+    assert_clean(&report);
+}
+
+#[test]
+fn the_default_scenario_reaches_the_goal_with_the_object_caged_throughout() {
+    reaches_goal_with_closure_held(None, "default");
+}
+
+#[test]
+fn the_square_scenario_reaches_the_goal() {
+    reaches_goal_with_closure_held(Some("square-4.toml"), "square");
+}
+
+#[test]
+fn the_pentagon_scenario_reaches_the_goal() {
+    reaches_goal_with_closure_held(Some("pentagon-5.toml"), "pentagon");
+}
+
+#[test]
+fn sigterm_mid_run_stops_the_group_cleanly_and_reports_aborted() {
+    let _group = one_group_at_a_time();
+    let out = out_dir("sigterm");
+    let mut child = caging()
+        .args(["run", "--out", out.to_str().unwrap()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Mid-run means: the launcher has printed a progress line (it does so once the world is
+    // stepping and the agents report). Read its stderr on a thread so a hang cannot block us.
+    let stderr = child.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let reader = std::thread::spawn(move || {
+        use std::io::BufRead;
+        for line in std::io::BufReader::new(stderr).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    loop {
+        let line = rx
+            .recv_timeout(deadline.saturating_duration_since(std::time::Instant::now()))
+            .expect("no progress line from the launcher within 60 s");
+        if line.contains("caging: t=") {
+            break;
+        }
+    }
+    // SAFETY: kill with the PID of our own, unreaped child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let output = wait_with_watchdog(child, Duration::from_secs(30));
+    reader.join().unwrap();
+    assert_eq!(output.status.code(), Some(1));
+    let report = read_report(&out);
+    assert_eq!(report["outcome"], "aborted", "{}", report["reason"]);
+    assert!(report["reason"].as_str().unwrap().contains("signal"));
+    assert!(out.join("trace.csv").is_file());
+    assert_clean(&report);
+}
