@@ -72,7 +72,7 @@ impl DifferenceBody {
         }
         let count = angles.len();
         debug_assert!(
-            count % 2 == 0,
+            count.is_multiple_of(2),
             "difference body must be centrally symmetric"
         );
         let halfplanes: Vec<HalfPlane> = angles

@@ -1,0 +1,121 @@
+//! Robot i's local object-closure test (paper §3.2, Prop. 2) plus the winding condition that
+//! rules out the pairwise test's false positives (DESIGN.md §4, "Enclosure").
+//!
+//! Soundness argument. C_obj,i (eq. 1) is open and convex. For each ring pair the witness
+//! w_{l,i} is interior to C_obj,l ∩ C_obj,i when G ≤ δ1 < 0, and the chain point s_i is
+//! interior to C_obj,i, so the closed chain … → w_{l,i} → s_i → w_{i,r} → … lies in the union
+//! of the C-obstacles (each segment joins two points of one convex set). If every angular step
+//! about q̂ is in (0, π) the chain winds k ≥ 1 times around q̂; if q̂ is also outside every
+//! C-obstacle, the free component containing q̂ is bounded: the object is caged at that
+//! orientation. Both robots of a pair compute the same witness (it is a function of the ordered
+//! pair), so the local tests compose into the global chain.
+
+use crate::constraint::{ActiveConstraint, CageGeometry, ObjectEstimate, Pose};
+use glam::DVec2;
+use std::f64::consts::PI;
+
+/// Inputs of one robot's closure test.
+#[derive(Debug, Clone, Copy)]
+pub struct ClosureInput<'a> {
+    pub geometry: &'a CageGeometry,
+    pub object: ObjectEstimate,
+    pub own: Pose,
+    /// Previous robot counter-clockwise about the object.
+    pub left: Pose,
+    /// Next robot counter-clockwise.
+    pub right: Pose,
+    /// Both G must be ≤ this (δ1, or δ1 + hysteresis to stay closed). Must be < 0.
+    pub overlap_threshold: f64,
+    /// Each angular step must lie in (angle_margin, π − angle_margin).
+    pub angle_margin: f64,
+    /// Penetration of the robot into the estimated object that still counts as contact.
+    pub contact_tolerance: f64,
+}
+
+/// Outcome of the closure test; margins are positive when satisfied, so they can be logged.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct ClosureReport {
+    pub closed: bool,
+    /// −G_left.
+    pub margin_left: f64,
+    /// −G_right.
+    pub margin_right: f64,
+    /// min over the two steps σ of min(σ, π − σ) (radians); > angle_margin required.
+    pub winding_margin: f64,
+    /// Robot-object clearance at the estimated pose (≥ −contact_tolerance required).
+    pub object_clearance: f64,
+    pub left: ActiveConstraint,
+    pub right: ActiveConstraint,
+    pub witness_left: DVec2,
+    pub witness_right: DVec2,
+    pub chain_point: DVec2,
+}
+
+fn step(from: DVec2, to: DVec2) -> f64 {
+    // Signed angle from `from` to `to`, in (−π, π].
+    from.perp_dot(to).atan2(from.dot(to))
+}
+
+/// Robot i's test from its two ring neighbours. O(m + l): independent of the team size.
+pub fn closure_test(input: &ClosureInput) -> ClosureReport {
+    let geo = input.geometry;
+    let obj = &input.object;
+    let left = geo.pair(input.own, input.left, obj);
+    let right = geo.pair(input.own, input.right, obj);
+    // Witnesses are functions of the ordered (left, right) pair: (left robot, me), (me, right).
+    let witness_left = geo.witness(left.other_point, left.own_point, obj.theta);
+    let witness_right = geo.witness(right.own_point, right.other_point, obj.theta);
+    let chain_point = geo.chain_point(input.own, obj.theta);
+    let q = obj.position;
+    let (a, s, b) = (witness_left - q, chain_point - q, witness_right - q);
+    let winding_margin = if a.length() < 1e-12 || s.length() < 1e-12 || b.length() < 1e-12 {
+        -PI
+    } else {
+        let (s1, s2) = (step(a, s), step(s, b));
+        s1.min(s2).min(PI - s1).min(PI - s2)
+    };
+    let object_clearance = geo.object_clearance(input.own, obj);
+    let closed = left.constraint.value <= input.overlap_threshold
+        && right.constraint.value <= input.overlap_threshold
+        && input.overlap_threshold < 0.0
+        && winding_margin > input.angle_margin
+        && object_clearance >= -input.contact_tolerance;
+    ClosureReport {
+        closed,
+        margin_left: -left.constraint.value,
+        margin_right: -right.constraint.value,
+        winding_margin,
+        object_clearance,
+        left: left.constraint,
+        right: right.constraint,
+        witness_left,
+        witness_right,
+        chain_point,
+    }
+}
+
+/// Team-level closure for reporting: every robot's local test passes, with `poses` in CCW
+/// ring order. Fewer than 3 robots never cage a convex object.
+pub fn team_closure(
+    geometry: &CageGeometry,
+    object: ObjectEstimate,
+    poses: &[Pose],
+    overlap_threshold: f64,
+    angle_margin: f64,
+) -> bool {
+    let n = poses.len();
+    n >= 3
+        && (0..n).all(|i| {
+            closure_test(&ClosureInput {
+                geometry,
+                object,
+                own: poses[i],
+                left: poses[(i + n - 1) % n],
+                right: poses[(i + 1) % n],
+                overlap_threshold,
+                angle_margin,
+                contact_tolerance: 0.0,
+            })
+            .closed
+        })
+}

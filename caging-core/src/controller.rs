@@ -1,0 +1,582 @@
+//! The switched controller of Fig. 8 (eqs. 3-6), plus an approach phase, SafeStop/Done and
+//! differential-drive tracking. `Controller::step` does not allocate.
+
+use crate::MAX_ROBOTS;
+use crate::closure::{ClosureInput, ClosureReport, closure_test};
+use crate::constraint::{CageGeometry, ObjectEstimate, Pose, RobotShape, ShapeError};
+use crate::polygon::ConvexPolygon;
+use crate::ring::Ring;
+use glam::DVec2;
+use std::f64::consts::PI;
+
+#[repr(u8)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+pub enum Mode {
+    Approach = 0,
+    Enclose = 1,
+    MaintainClosure = 2,
+    GoToGoal = 3,
+    SafeStop = 4,
+    Done = 5,
+}
+
+impl Mode {
+    pub const ALL: [Mode; 6] = [
+        Mode::Approach,
+        Mode::Enclose,
+        Mode::MaintainClosure,
+        Mode::GoToGoal,
+        Mode::SafeStop,
+        Mode::Done,
+    ];
+
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            Mode::Approach => "Approach",
+            Mode::Enclose => "Enclose",
+            Mode::MaintainClosure => "MaintainClosure",
+            Mode::GoToGoal => "GoToGoal",
+            Mode::SafeStop => "SafeStop",
+            Mode::Done => "Done",
+        }
+    }
+
+    pub const fn from_u8(v: u8) -> Option<Mode> {
+        match v {
+            0 => Some(Mode::Approach),
+            1 => Some(Mode::Enclose),
+            2 => Some(Mode::MaintainClosure),
+            3 => Some(Mode::GoToGoal),
+            4 => Some(Mode::SafeStop),
+            5 => Some(Mode::Done),
+            _ => None,
+        }
+    }
+
+    /// Whether the robot believes the object is caged in this mode.
+    pub const fn claims_closure(self) -> bool {
+        matches!(self, Mode::MaintainClosure | Mode::GoToGoal | Mode::Done)
+    }
+}
+
+impl std::fmt::Display for Mode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Kinematics {
+    Holonomic,
+    DifferentialDrive,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ControllerConfig {
+    /// Gain of the closure terms (eqs. 3, 4), m/s.
+    pub k1: f64,
+    /// Gain of the goal term u_T (eqs. 4, 6), m/s.
+    pub k2: f64,
+    /// δ1 < 0: G ≥ δ1 means the neighbour is too far (a = 1).
+    pub delta1: f64,
+    /// δ2 < δ1: G ≤ δ2 means too close, jamming (a = −1).
+    pub delta2: f64,
+    /// Hysteresis on G (m): closure is left only above δ1 + hysteresis, a = ±1 is held
+    /// until G is hysteresis inside the band.
+    pub hysteresis: f64,
+    pub max_speed: f64,
+    /// Differential drive only, rad/s.
+    pub max_turn_rate: f64,
+    /// Differential drive: distance L of the tracked point ahead of the wheel axle.
+    pub lookahead: f64,
+    pub goal: DVec2,
+    pub goal_tolerance: f64,
+    /// φ is quadratic within this distance of the goal and conic beyond (eq. 5).
+    pub goal_slowdown_radius: f64,
+    /// Clearance added to the object's and robot's radii for the approach slots.
+    pub approach_radius_margin: f64,
+    /// Distance to the slot at which Approach hands over to Enclose.
+    pub approach_tolerance: f64,
+    /// Gain (1/s) of the approach field.
+    pub approach_gain: f64,
+    /// A robot in Enclose whose G exceeds this (and is far from its slot) re-approaches.
+    pub reapproach_gap: f64,
+    /// Angular margin (rad) of the winding condition.
+    pub angle_margin: f64,
+    /// Estimated penetration of the object that still counts as contact (m).
+    pub contact_tolerance: f64,
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        Self {
+            k1: 0.2,
+            k2: 0.1,
+            delta1: -0.04,
+            delta2: -0.2,
+            hysteresis: 0.01,
+            max_speed: 0.5,
+            max_turn_rate: 2.0,
+            lookahead: 0.1,
+            goal: DVec2::ZERO,
+            goal_tolerance: 0.1,
+            goal_slowdown_radius: 0.5,
+            approach_radius_margin: 0.1,
+            approach_tolerance: 0.05,
+            approach_gain: 1.0,
+            reapproach_gap: 1.0,
+            angle_margin: 0.02,
+            contact_tolerance: 0.01,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error, PartialEq, Clone)]
+pub enum ConfigError {
+    #[error("`{field}` must be finite, got {value}")]
+    NonFinite { field: &'static str, value: f64 },
+    #[error("`{field}` must be positive, got {value}")]
+    NotPositive { field: &'static str, value: f64 },
+    #[error("`{field}` must not be negative, got {value}")]
+    Negative { field: &'static str, value: f64 },
+    #[error("thresholds need delta2 < delta1 < 0, got delta1 = {delta1}, delta2 = {delta2}")]
+    Thresholds { delta1: f64, delta2: f64 },
+    #[error(
+        "hysteresis {hysteresis} too large: need delta1 + hysteresis < 0 and \
+         2*hysteresis < delta1 - delta2 (delta1 = {delta1}, delta2 = {delta2})"
+    )]
+    Hysteresis {
+        hysteresis: f64,
+        delta1: f64,
+        delta2: f64,
+    },
+    #[error(
+        "2*k1 + k2 = {sum} exceeds max_speed {max_speed}; saturation would break the \
+         cancellation in Proposition 4"
+    )]
+    GainsExceedSpeed { sum: f64, max_speed: f64 },
+    #[error("angle_margin {value} must be in [0, pi/2)")]
+    AngleMargin { value: f64 },
+    #[error(transparent)]
+    Shape(#[from] ShapeError),
+}
+
+impl ControllerConfig {
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let fields = [
+            ("k1", self.k1),
+            ("k2", self.k2),
+            ("delta1", self.delta1),
+            ("delta2", self.delta2),
+            ("hysteresis", self.hysteresis),
+            ("max_speed", self.max_speed),
+            ("max_turn_rate", self.max_turn_rate),
+            ("lookahead", self.lookahead),
+            ("goal.x", self.goal.x),
+            ("goal.y", self.goal.y),
+            ("goal_tolerance", self.goal_tolerance),
+            ("goal_slowdown_radius", self.goal_slowdown_radius),
+            ("approach_radius_margin", self.approach_radius_margin),
+            ("approach_tolerance", self.approach_tolerance),
+            ("approach_gain", self.approach_gain),
+            ("reapproach_gap", self.reapproach_gap),
+            ("angle_margin", self.angle_margin),
+            ("contact_tolerance", self.contact_tolerance),
+        ];
+        for (field, value) in fields {
+            if !value.is_finite() {
+                return Err(ConfigError::NonFinite { field, value });
+            }
+        }
+        for (field, value) in [
+            ("k1", self.k1),
+            ("max_speed", self.max_speed),
+            ("max_turn_rate", self.max_turn_rate),
+            ("lookahead", self.lookahead),
+            ("goal_tolerance", self.goal_tolerance),
+            ("goal_slowdown_radius", self.goal_slowdown_radius),
+            ("approach_tolerance", self.approach_tolerance),
+            ("approach_gain", self.approach_gain),
+            ("reapproach_gap", self.reapproach_gap),
+        ] {
+            if value <= 0.0 {
+                return Err(ConfigError::NotPositive { field, value });
+            }
+        }
+        for (field, value) in [
+            ("k2", self.k2),
+            ("hysteresis", self.hysteresis),
+            ("approach_radius_margin", self.approach_radius_margin),
+            ("contact_tolerance", self.contact_tolerance),
+        ] {
+            if value < 0.0 {
+                return Err(ConfigError::Negative { field, value });
+            }
+        }
+        let (delta1, delta2) = (self.delta1, self.delta2);
+        if !(delta2 < delta1 && delta1 < 0.0) {
+            return Err(ConfigError::Thresholds { delta1, delta2 });
+        }
+        if delta1 + self.hysteresis >= 0.0 || 2.0 * self.hysteresis >= delta1 - delta2 {
+            return Err(ConfigError::Hysteresis {
+                hysteresis: self.hysteresis,
+                delta1,
+                delta2,
+            });
+        }
+        let sum = 2.0 * self.k1 + self.k2;
+        if sum > self.max_speed * (1.0 + 1e-12) {
+            return Err(ConfigError::GainsExceedSpeed {
+                sum,
+                max_speed: self.max_speed,
+            });
+        }
+        if !(0.0..PI / 2.0).contains(&self.angle_margin) {
+            return Err(ConfigError::AngleMargin {
+                value: self.angle_margin,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Everything a robot knows at one control step. Fixed size, `Copy`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlInput {
+    pub own_index: usize,
+    pub own: Pose,
+    /// Teammates' poses by robot index (the own entry is replaced by `own`).
+    pub teammates: [Pose; MAX_ROBOTS],
+    /// Which entries of `teammates` are alive and fresh.
+    pub valid: [bool; MAX_ROBOTS],
+    pub object: ObjectEstimate,
+    /// False (stale or missing estimate) ⇒ SafeStop with zero command.
+    pub inputs_valid: bool,
+    /// Every alive teammate's status also claims closure: gates the goal term.
+    pub team_closed: bool,
+    pub object_at_goal: bool,
+}
+
+impl Default for ControlInput {
+    fn default() -> Self {
+        Self {
+            own_index: 0,
+            own: Pose::default(),
+            teammates: [Pose::default(); MAX_ROBOTS],
+            valid: [false; MAX_ROBOTS],
+            object: ObjectEstimate::default(),
+            inputs_valid: false,
+            team_closed: false,
+            object_at_goal: false,
+        }
+    }
+}
+
+/// Actuator command.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub enum Command {
+    /// World-frame velocity (vx, vy).
+    Velocity(DVec2),
+    /// Forward speed v and turn rate ω.
+    Unicycle { v: f64, omega: f64 },
+}
+
+impl Command {
+    pub fn is_zero(&self) -> bool {
+        match *self {
+            Command::Velocity(v) => v == DVec2::ZERO,
+            Command::Unicycle { v, omega } => v == 0.0 && omega == 0.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ControlOutput {
+    pub mode: Mode,
+    pub command: Command,
+    /// u_i: the desired world-frame velocity of the robot (before differential-drive tracking).
+    pub desired_velocity: DVec2,
+    pub closure: ClosureReport,
+    pub neighbours: Option<(usize, usize)>,
+    /// Active G for the left and right neighbour (NaN without a ring).
+    pub g_left: f64,
+    pub g_right: f64,
+    /// The band coefficients b (left) and a (right) of eqs. 3-4.
+    pub coeff_left: i8,
+    pub coeff_right: i8,
+}
+
+#[derive(Debug, Clone)]
+pub struct Controller {
+    config: ControllerConfig,
+    geometry: CageGeometry,
+    kinematics: Kinematics,
+    mode: Mode,
+    ring: Ring,
+    positions: [DVec2; MAX_ROBOTS],
+    coeff_left: i8,
+    coeff_right: i8,
+    object_radius: f64,
+}
+
+/// The band coefficient of eq. 3 with hysteresis: ±1 is held until G is `h` inside the band.
+fn band(g: f64, prev: i8, c: &ControllerConfig) -> i8 {
+    let h = c.hysteresis;
+    if g >= c.delta1 || (prev == 1 && g > c.delta1 - h) {
+        1
+    } else if g <= c.delta2 || (prev == -1 && g < c.delta2 + h) {
+        -1
+    } else {
+        0
+    }
+}
+
+fn saturate(v: DVec2, max: f64) -> DVec2 {
+    let l = v.length();
+    if l > max { v * (max / l) } else { v }
+}
+
+impl Controller {
+    pub fn new(
+        config: ControllerConfig,
+        object: &ConvexPolygon,
+        shape: RobotShape,
+        kinematics: Kinematics,
+    ) -> Result<Self, ConfigError> {
+        config.validate()?;
+        let geometry = CageGeometry::new(object, shape)?;
+        Ok(Self {
+            config,
+            object_radius: object.circumradius(),
+            geometry,
+            kinematics,
+            mode: Mode::Approach,
+            ring: Ring::new(),
+            positions: [DVec2::ZERO; MAX_ROBOTS],
+            coeff_left: 0,
+            coeff_right: 0,
+        })
+    }
+
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+    pub fn config(&self) -> &ControllerConfig {
+        &self.config
+    }
+    pub fn geometry(&self) -> &CageGeometry {
+        &self.geometry
+    }
+    pub fn ring(&self) -> &Ring {
+        &self.ring
+    }
+
+    /// Slot radius for `n` evenly spaced robots: the largest ring whose neighbours overlap at
+    /// G = (δ1 + δ2)/2 whatever the chord direction (|chord| ≤ min h_j + 2r + G_mid), but never
+    /// closer than the object's circumradius + robot radius + margin.
+    pub fn slot_radius(&self, n: usize) -> f64 {
+        let c = &self.config;
+        let r = self.geometry.robot_bounding_radius();
+        let clear = self.object_radius + r + c.approach_radius_margin;
+        let inflate = match self.geometry.shape() {
+            RobotShape::Disc { radius } => 2.0 * radius,
+            _ => 0.0,
+        };
+        let reach = self.geometry.body().min_offset() + inflate + 0.5 * (c.delta1 + c.delta2);
+        let cage = reach / (2.0 * (PI / n.max(3) as f64).sin());
+        cage.max(clear)
+    }
+
+    /// The goal input u_T = −∇φ (eq. 5), |u_T| ≤ 1: quadratic well near the goal, cone beyond.
+    fn goal_term(&self, q: DVec2) -> DVec2 {
+        let e = q - self.config.goal;
+        let d = e.length();
+        let r0 = self.config.goal_slowdown_radius;
+        if d <= r0 { -e / r0 } else { -e / d }
+    }
+
+    fn zero_command(&self) -> Command {
+        match self.kinematics {
+            Kinematics::Holonomic => Command::Velocity(DVec2::ZERO),
+            Kinematics::DifferentialDrive => Command::Unicycle { v: 0.0, omega: 0.0 },
+        }
+    }
+
+    /// Differential drive: steer the point L ahead of the axle with velocity u:
+    /// v = u·h, ω = (u·h⊥)/L, both saturated.
+    fn track(&self, u: DVec2, theta: f64) -> Command {
+        match self.kinematics {
+            Kinematics::Holonomic => Command::Velocity(saturate(u, self.config.max_speed)),
+            Kinematics::DifferentialDrive => {
+                let h = DVec2::from_angle(theta);
+                let c = &self.config;
+                let v = u.dot(h).clamp(-c.max_speed, c.max_speed);
+                let omega =
+                    (u.dot(h.perp()) / c.lookahead).clamp(-c.max_turn_rate, c.max_turn_rate);
+                Command::Unicycle { v, omega }
+            }
+        }
+    }
+
+    /// One control step. O(n) for the ring ordering, O(m + l) for the closure test and law.
+    pub fn step(&mut self, input: &ControlInput) -> ControlOutput {
+        let c = self.config;
+        let me = input.own_index.min(MAX_ROBOTS - 1);
+        let mut valid = input.valid;
+        valid[me] = true;
+        for (p, t) in self.positions.iter_mut().zip(&input.teammates) {
+            *p = t.position;
+        }
+        self.positions[me] = input.own.position;
+        let finite = input.own.position.is_finite()
+            && input.own.theta.is_finite()
+            && input.object.position.is_finite()
+            && input.object.theta.is_finite()
+            && input.object.delta.is_finite();
+        let neighbours = if input.inputs_valid && finite {
+            self.ring
+                .update(input.object.position, &self.positions, &valid);
+            self.ring.neighbours(me)
+        } else {
+            None
+        };
+        let mut out = ControlOutput {
+            mode: Mode::SafeStop,
+            command: self.zero_command(),
+            desired_velocity: DVec2::ZERO,
+            closure: ClosureReport::default(),
+            neighbours,
+            g_left: f64::NAN,
+            g_right: f64::NAN,
+            coeff_left: 0,
+            coeff_right: 0,
+        };
+        let Some((l, r)) = neighbours else {
+            self.mode = Mode::SafeStop;
+            self.coeff_left = 0;
+            self.coeff_right = 0;
+            return out;
+        };
+        let pose_of = |k: usize| {
+            let t = input.teammates[k];
+            if k == me { input.own } else { t }
+        };
+        let (left, right) = (pose_of(l), pose_of(r));
+        let staying = self.mode.claims_closure();
+        let report = closure_test(&ClosureInput {
+            geometry: &self.geometry,
+            object: input.object,
+            own: input.own,
+            left,
+            right,
+            overlap_threshold: if staying {
+                c.delta1 + c.hysteresis
+            } else {
+                c.delta1
+            },
+            angle_margin: c.angle_margin,
+            contact_tolerance: c.contact_tolerance,
+        });
+        let (gl, gr) = (report.left.value, report.right.value);
+        let cl = band(gl, self.coeff_left, &c);
+        let cr = band(gr, self.coeff_right, &c);
+        self.coeff_left = cl;
+        self.coeff_right = cr;
+        // eq. 3: the closure term, unit gradients of the active constraints.
+        let u_close =
+            -c.k1 * (report.right.gradient * cr as f64 + report.left.gradient * cl as f64);
+        let q = input.object.position;
+        let at_goal = input.object_at_goal || (q - c.goal).length() <= c.goal_tolerance;
+        let n = self.ring.len();
+        let slot = self.slot_target(q, input.own.position, left.position, right.position, n);
+        let near_slot = (slot - input.own.position).length() <= c.approach_tolerance;
+
+        // Mode transitions (Fig. 8 plus Approach, SafeStop and Done).
+        let mut mode = match self.mode {
+            Mode::SafeStop => Mode::Enclose,
+            m => m,
+        };
+        mode = match mode {
+            Mode::Approach if near_slot || (gl <= c.delta1 && gr <= c.delta1) => Mode::Enclose,
+            Mode::Enclose if report.closed => Mode::MaintainClosure,
+            Mode::Enclose if gl.max(gr) > c.reapproach_gap && !near_slot => {
+                let far = (slot - input.own.position).length() > 2.0 * c.approach_tolerance;
+                if far { Mode::Approach } else { Mode::Enclose }
+            }
+            Mode::MaintainClosure | Mode::GoToGoal | Mode::Done if !report.closed => Mode::Enclose,
+            m => m,
+        };
+        if mode.claims_closure() {
+            let leave_done = (q - c.goal).length() > c.goal_tolerance + c.hysteresis;
+            // Done is entered within the goal tolerance and left only beyond it + hysteresis.
+            let stay_done = mode == Mode::Done && !leave_done;
+            mode = if at_goal || stay_done {
+                Mode::Done
+            } else if cl == 0 && cr == 0 && input.team_closed {
+                Mode::GoToGoal
+            } else {
+                Mode::MaintainClosure
+            };
+        }
+        self.mode = mode;
+
+        let u = match mode {
+            Mode::Approach => self.approach_velocity(q, input.own.position, slot),
+            Mode::Enclose => u_close,
+            // eq. 4; the goal term pauses while the team has not confirmed closure.
+            Mode::MaintainClosure if input.team_closed => u_close + self.goal_term(q) * c.k2,
+            Mode::MaintainClosure => u_close,
+            // eq. 6.
+            Mode::GoToGoal => self.goal_term(q) * c.k2,
+            Mode::SafeStop | Mode::Done => DVec2::ZERO,
+        };
+        out.mode = mode;
+        out.desired_velocity = u;
+        out.command = if u == DVec2::ZERO {
+            self.zero_command()
+        } else {
+            self.track(u, input.own.theta)
+        };
+        out.closure = report;
+        out.g_left = gl;
+        out.g_right = gr;
+        out.coeff_left = cl;
+        out.coeff_right = cr;
+        out
+    }
+
+    /// Slot: at the slot radius, angularly midway between the two ring neighbours. Iterated by
+    /// every robot this spreads the ring evenly (cyclic averaging) without agreeing on indices.
+    fn slot_target(&self, q: DVec2, own: DVec2, left: DVec2, right: DVec2, n: usize) -> DVec2 {
+        let ang = |p: DVec2| {
+            let d = p - q;
+            d.y.atan2(d.x)
+        };
+        let bl = ang(left);
+        let mut gap = ang(right) - bl;
+        gap = gap.rem_euclid(2.0 * PI);
+        if gap < 1e-9 {
+            gap = 2.0 * PI;
+        }
+        let _ = own;
+        q + DVec2::from_angle(bl + 0.5 * gap) * self.slot_radius(n)
+    }
+
+    /// Polar approach field: radial to the slot radius, tangential along the circle, so the
+    /// robot swings around the object instead of cutting through it.
+    fn approach_velocity(&self, q: DVec2, own: DVec2, slot: DVec2) -> DVec2 {
+        let c = &self.config;
+        let d = own - q;
+        let rho = d.length().max(1e-9);
+        let er = d / rho;
+        let et = er.perp();
+        let s = slot - q;
+        let rs = s.length();
+        let dang = er.perp_dot(s).atan2(er.dot(s));
+        let clear = self.object_radius + self.geometry.robot_bounding_radius();
+        // Tangential motion only once outside the object's bounding circle.
+        let w = ((rho - clear) / c.approach_radius_margin.max(1e-6)).clamp(0.0, 1.0);
+        let u = er * (rs - rho) + et * (dang * rho.max(rs) * w);
+        saturate(u * c.approach_gain, c.max_speed)
+    }
+}

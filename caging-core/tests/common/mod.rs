@@ -1,0 +1,272 @@
+//! Test-only helpers: a seeded RNG, random convex polygons, the grid flood-fill oracle and a
+//! kinematic world with quasi-static pushing.
+#![allow(dead_code)]
+
+use caging_core::*;
+use glam::DVec2;
+use parry2d_f64::math::Pose as PPose;
+use parry2d_f64::query;
+use parry2d_f64::shape::{Ball, ConvexPolygon as PConvex};
+use std::collections::VecDeque;
+
+pub struct Rng(u64);
+impl Rng {
+    pub fn new(seed: u64) -> Self {
+        Self(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1)
+    }
+    pub fn next_u64(&mut self) -> u64 {
+        // xorshift64*
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    }
+    pub fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * ((self.next_u64() >> 11) as f64 / (1u64 << 53) as f64)
+    }
+    pub fn range(&mut self, lo: usize, hi_incl: usize) -> usize {
+        lo + (self.next_u64() % (hi_incl - lo + 1) as u64) as usize
+    }
+}
+
+/// Random convex polygon: points on a random ellipse, reference point near the centre.
+pub fn random_polygon(rng: &mut Rng, scale: f64) -> ConvexPolygon {
+    loop {
+        let k = rng.range(3, 9);
+        let mut angles: Vec<f64> = (0..k)
+            .map(|_| rng.uniform(0.0, std::f64::consts::TAU))
+            .collect();
+        angles.sort_by(f64::total_cmp);
+        let (a, b) = (scale * rng.uniform(0.5, 1.0), scale * rng.uniform(0.3, 1.0));
+        let rot = DVec2::from_angle(rng.uniform(0.0, 6.3));
+        let off = DVec2::new(rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1)) * scale;
+        let v: Vec<DVec2> = angles
+            .iter()
+            .map(|&t| rot.rotate(DVec2::new(a * t.cos(), b * t.sin())) + off)
+            .collect();
+        if let Ok(p) = ConvexPolygon::new(v) {
+            // Avoid slivers, which make every test degenerate.
+            if p.area() > 0.15 * scale * scale && p.contains(DVec2::ZERO) {
+                return p;
+            }
+        }
+    }
+}
+
+pub fn parry_polygon(v: &[DVec2]) -> PConvex {
+    PConvex::from_convex_polyline_unmodified(v.to_vec()).expect("convex")
+}
+
+/// Signed clearance between a robot and the object at `x` (negative = penetration).
+pub struct Clearance {
+    object: PConvex,
+    robot: Option<PConvex>,
+    radius: f64,
+    theta: f64,
+}
+
+impl Clearance {
+    pub fn new(object: &ConvexPolygon, theta: f64, shape: &RobotShape) -> Self {
+        let (robot, radius) = match shape {
+            RobotShape::Point => (None, 0.0),
+            RobotShape::Disc { radius } => (None, *radius),
+            RobotShape::Polygon(p) => (Some(parry_polygon(p.vertices())), 0.0),
+        };
+        Self {
+            object: parry_polygon(object.vertices()),
+            robot,
+            radius,
+            theta,
+        }
+    }
+
+    pub fn clearance(&self, object_at: DVec2, robot: Pose) -> f64 {
+        let po = PPose::new(object_at, self.theta);
+        let pr = PPose::new(robot.position, robot.theta);
+        let ball = Ball::new(self.radius.max(1e-12));
+        let c = match &self.robot {
+            Some(r) => query::contact(&pr, r, &po, &self.object, f64::MAX),
+            None => query::contact(&pr, &ball, &po, &self.object, f64::MAX),
+        };
+        c.ok().flatten().map_or(f64::INFINITY, |c| c.dist)
+    }
+
+    /// Contact with normal: direction from robot to object, and signed distance.
+    pub fn contact(&self, object_at: DVec2, robot: Pose) -> Option<(DVec2, f64)> {
+        let po = PPose::new(object_at, self.theta);
+        let pr = PPose::new(robot.position, robot.theta);
+        let ball = Ball::new(self.radius.max(1e-12));
+        let c = match &self.robot {
+            Some(r) => query::contact(&pr, r, &po, &self.object, 0.0),
+            None => query::contact(&pr, &ball, &po, &self.object, 0.0),
+        };
+        c.ok().flatten().map(|c| (c.normal1, c.dist))
+    }
+}
+
+/// Grid flood fill of the object's free translations at its true orientation.
+/// A cell is blocked iff some robot penetrates the object placed at the cell centre by more
+/// than `inflate` (inflate = +h/√2: only cells wholly inside an obstacle block, so any true
+/// escape is found; inflate = −h/√2: any cell touching an obstacle blocks, so a true cage is
+/// never missed). Returns true if the object can escape beyond all obstacles.
+pub fn flood_escapes(
+    object: &ConvexPolygon,
+    object_pose: Pose,
+    robots: &[Pose],
+    shape: &RobotShape,
+    h: f64,
+    conservative: bool,
+) -> bool {
+    let cl = Clearance::new(object, object_pose.theta, shape);
+    let q = object_pose.position;
+    let rob_r = match shape {
+        RobotShape::Point => 0.0,
+        RobotShape::Disc { radius } => *radius,
+        RobotShape::Polygon(p) => p.circumradius(),
+    };
+    let reach = robots
+        .iter()
+        .map(|r| (r.position - q).length())
+        .fold(0.0, f64::max)
+        + object.circumradius()
+        + rob_r
+        + 2.0 * h;
+    let half = (reach / h).ceil() as i64 + 1;
+    let side = (2 * half + 1) as usize;
+    let inflate = if conservative {
+        h * std::f64::consts::FRAC_1_SQRT_2
+    } else {
+        -h * std::f64::consts::FRAC_1_SQRT_2
+    };
+    let mut seen = vec![false; side * side];
+    let idx = |i: i64, j: i64| ((i + half) as usize) * side + (j + half) as usize;
+    let blocked = |i: i64, j: i64| {
+        let x = q + DVec2::new(i as f64, j as f64) * h;
+        robots.iter().any(|&r| cl.clearance(x, r) < -inflate)
+    };
+    let mut queue = VecDeque::new();
+    seen[idx(0, 0)] = true;
+    queue.push_back((0i64, 0i64));
+    while let Some((i, j)) = queue.pop_front() {
+        if ((i * i + j * j) as f64).sqrt() * h > reach {
+            return true;
+        }
+        for (di, dj) in [
+            (1, 0),
+            (-1, 0),
+            (0, 1),
+            (0, -1),
+            (1, 1),
+            (1, -1),
+            (-1, 1),
+            (-1, -1),
+        ] {
+            let (a, b) = (i + di, j + dj);
+            if a.abs() > half || b.abs() > half {
+                return true;
+            }
+            let k = idx(a, b);
+            if !seen[k] {
+                seen[k] = true;
+                if !blocked(a, b) {
+                    queue.push_back((a, b));
+                }
+            }
+        }
+    }
+    false
+}
+
+/// Kinematic world: holonomic or unicycle robots, a translating object pushed quasi-statically.
+pub struct World {
+    pub object: ConvexPolygon,
+    pub object_pose: Pose,
+    pub shape: RobotShape,
+    pub robots: Vec<Pose>,
+    clearance: Clearance,
+}
+
+impl World {
+    pub fn new(
+        object: ConvexPolygon,
+        object_pose: Pose,
+        shape: RobotShape,
+        robots: Vec<Pose>,
+    ) -> Self {
+        let clearance = Clearance::new(&object, object_pose.theta, &shape);
+        Self {
+            object,
+            object_pose,
+            shape,
+            robots,
+            clearance,
+        }
+    }
+
+    pub fn apply(&mut self, k: usize, cmd: &Command, dt: f64) {
+        let r = &mut self.robots[k];
+        match *cmd {
+            Command::Velocity(v) => r.position += v * dt,
+            Command::Unicycle { v, omega } => {
+                r.position += DVec2::from_angle(r.theta) * v * dt;
+                r.theta += omega * dt;
+            }
+        }
+    }
+
+    /// The object moves only when a robot overlaps it, by the smallest translation that
+    /// removes the overlap (a few Gauss-Seidel sweeps over the robots).
+    pub fn push(&mut self) {
+        for _ in 0..200 {
+            let mut moved = false;
+            for k in 0..self.robots.len() {
+                if let Some((n, dist)) = self
+                    .clearance
+                    .contact(self.object_pose.position, self.robots[k])
+                    && dist < 0.0
+                {
+                    self.object_pose.position += n * (-dist + 1e-9);
+                    moved = true;
+                }
+            }
+            if !moved {
+                break;
+            }
+        }
+    }
+
+    pub fn caged(&self) -> bool {
+        let rs: Vec<(RobotShape, Pose)> = self
+            .robots
+            .iter()
+            .map(|&p| (self.shape.clone(), p))
+            .collect();
+        truth::object_caged(&self.object, self.object_pose, &rs)
+    }
+
+    pub fn input_for(
+        &self,
+        k: usize,
+        alive: &[bool],
+        team_closed: bool,
+        delta: f64,
+    ) -> ControlInput {
+        let mut input = ControlInput {
+            own_index: k,
+            own: self.robots[k],
+            object: ObjectEstimate {
+                position: self.object_pose.position,
+                theta: self.object_pose.theta,
+                delta,
+            },
+            inputs_valid: true,
+            team_closed,
+            ..Default::default()
+        };
+        for (j, r) in self.robots.iter().enumerate() {
+            input.teammates[j] = *r;
+            input.valid[j] = alive[j];
+        }
+        input
+    }
+}
