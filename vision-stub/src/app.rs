@@ -1,0 +1,106 @@
+//! The vision-stub process: WorldState in, one Estimate per robot out, on the real-time loop
+//! at the world's period so every tick reaches the delay line.
+
+use std::time::Duration;
+
+use anyhow::Context;
+use caging_runtime::clock::monotonic_ns;
+use caging_runtime::shutdown::termination_requested;
+use caging_runtime::{
+    Estimate, Limits, Publisher, ResolvedScenario, RtConfig, RtLoop, RunNamespace, Subscriber,
+    Topic, WorldState, create_node,
+};
+
+use crate::corrupt::{CorruptionWindow, apply_corruption};
+use crate::estimator::Estimator;
+
+/// The iceoryx2 node name of this process.
+pub const NODE_NAME: &str = "vision-stub";
+
+/// Runs until SIGTERM/SIGINT (install [`caging_runtime::shutdown::install_termination_handler`]
+/// first). Everything is allocated before the loop starts.
+pub fn run(
+    scenario: &ResolvedScenario,
+    namespace: &RunNamespace,
+    corruption: &[CorruptionWindow],
+) -> anyhow::Result<()> {
+    let n = scenario.robot_count();
+    let node = create_node(namespace, NODE_NAME).context("creating the vision-stub node")?;
+    let mut world = Subscriber::<WorldState>::create(
+        &node,
+        namespace,
+        Topic::WorldState,
+        Limits::for_robots(n as u32),
+    )
+    .context("subscribing to WorldState")?;
+    let publishers = (0..n as u32)
+        .map(|i| Publisher::<Estimate>::create(&node, namespace, Topic::Estimate(i)))
+        .collect::<Result<Vec<_>, _>>()
+        .context("creating the Estimate publishers")?;
+    let mut estimator = Estimator::new(scenario);
+    let mut out = vec![Estimate::ZERO; n];
+
+    let period = Duration::from_secs_f64(1.0 / scenario.scenario.world.rate_hz);
+    // A cycle drains the ticks that arrived and, every few ticks, publishes one frame: half a
+    // period of compute is plenty. Waking up late is harmless until the WorldState buffer
+    // (4 samples) would overflow, so up to 3 periods of lateness are tolerated.
+    let mut config = RtConfig::new(period, period / 2);
+    config.wake_slack = Some(period * 3);
+    let mut rt = RtLoop::new(config).context("starting the loop")?;
+    let start_ns = monotonic_ns();
+    let mut publish_errors = 0u64;
+    let mut corrupted = 0u64;
+    tracing::info!(
+        run_id = namespace.run_id(),
+        robots = n,
+        mode = ?scenario.scenario.perception.mode,
+        rate_hz = scenario.scenario.perception.rate_hz,
+        latency_ticks = scenario.latency_ticks,
+        corruption = corruption.len(),
+        "vision-stub running"
+    );
+
+    while !termination_requested() {
+        rt.wait_for_next_cycle();
+        if termination_requested() {
+            break;
+        }
+        world
+            .for_each(|state| estimator.push_truth(state))
+            .context("receiving WorldState")?;
+        if estimator.poll_frame(&mut out).is_some() {
+            for (estimate, publisher) in out.iter_mut().zip(&publishers) {
+                let now = monotonic_ns();
+                estimate.publish_stamp_ns = now;
+                let elapsed_s = now.saturating_sub(start_ns) as f64 * 1e-9;
+                if apply_corruption(corruption, elapsed_s, estimate) {
+                    corrupted += 1;
+                }
+                if publisher.publish(estimate).is_err() {
+                    publish_errors += 1;
+                }
+            }
+        }
+        rt.end_cycle();
+    }
+
+    let stats = estimator.stats();
+    let summary = rt.summary();
+    tracing::info!(
+        truths = stats.truths_received,
+        truths_rejected = world.rejected(),
+        frames = stats.frames_published,
+        frames_skipped = stats.frames_skipped,
+        frames_inexact = stats.frames_inexact,
+        frames_without_truth = stats.frames_without_truth,
+        object_solve_failures = stats.object_solve_failures,
+        corrupted,
+        publish_errors,
+        cycles = summary.cycles,
+        overruns = summary.overruns,
+        missed_deadlines = summary.missed_deadlines,
+        compute_p99_us = summary.compute_us.p99,
+        "vision-stub stopped"
+    );
+    Ok(())
+}
