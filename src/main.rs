@@ -25,6 +25,15 @@ enum Cmd {
         /// Scenario file (TOML).
         scenario: PathBuf,
     },
+    // The run's processes: the launcher starts its children as `caging world-sim ...` etc.,
+    // so one binary built by `cargo run` is all a run needs. The same code is also built as
+    // the standalone `world-sim`, `vision-stub` and `robot-agent` binaries.
+    #[command(hide = true, name = "world-sim")]
+    WorldSim(world_sim::cli::Cli),
+    #[command(hide = true, name = "vision-stub")]
+    VisionStub(vision_stub::cli::Cli),
+    #[command(hide = true, name = "robot-agent")]
+    RobotAgent(robot_agent::cli::Cli),
 }
 
 #[derive(clap::Args, Debug)]
@@ -76,6 +85,9 @@ fn main() -> ExitCode {
         .init();
     let cli = Cli::parse();
     match cli.command {
+        Cmd::WorldSim(args) => world_sim::cli::main(args),
+        Cmd::VisionStub(args) => vision_stub::cli::main(args),
+        Cmd::RobotAgent(args) => robot_agent::cli::main(args),
         Cmd::Check { scenario } => match load(Some(&scenario), None) {
             Ok(resolved) => {
                 println!("{} is valid. Resolved values:\n", scenario.display());

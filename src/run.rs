@@ -21,7 +21,7 @@ use crate::report::{
     AgentEntry, ClosureStats, FaultRecord, LatencyStats, Outcome, ProcessEntry, Report, TraceRobot,
     TraceRow, write_trace,
 };
-use crate::supervisor::{Supervisor, sibling_binary};
+use crate::supervisor::Supervisor;
 
 /// Truth is monitored, and the trace written, on every this-many-th physics tick at most
 /// (100 Hz at the default 1 kHz world).
@@ -133,6 +133,29 @@ fn percentiles_us(h: &hdrhistogram::Histogram<u64>) -> Percentiles {
     }
 }
 
+/// Penetration the physics engine allows at a contact (world-sim measured < 1 mm when robots
+/// squeeze the object). The truth monitor counts a robot touching the object as contact, not
+/// as the object sitting inside that robot's C-obstacle.
+const CONTACT_TOLERANCE_M: f64 = 0.003;
+
+/// The footprint outline eroded by at least `by` on every side: scaled about its centroid by
+/// 1 − by/h_min, which moves each edge (at distance h ≥ h_min) inward by (by/h_min)·h ≥ by.
+fn eroded(outline: &[DVec2], by: f64) -> Vec<DVec2> {
+    let centroid = outline.iter().copied().sum::<DVec2>() / outline.len() as f64;
+    let h_min = (0..outline.len())
+        .map(|k| {
+            let (a, b) = (outline[k], outline[(k + 1) % outline.len()]);
+            let edge = (b - a).normalize_or_zero();
+            edge.perp_dot(centroid - a).abs()
+        })
+        .fold(f64::INFINITY, f64::min);
+    let scale = (1.0 - by / h_min).max(0.5);
+    outline
+        .iter()
+        .map(|v| centroid + (*v - centroid) * scale)
+        .collect()
+}
+
 /// World-frame footprints of every robot body present, for the truth monitor.
 fn footprints(world: &WorldState, outline: &[DVec2]) -> Vec<Vec<DVec2>> {
     world
@@ -167,11 +190,8 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
     let scenario_path = out.join("scenario.toml");
     std::fs::write(&scenario_path, scenario.to_toml())?;
 
-    let binaries = (
-        sibling_binary("world-sim")?,
-        sibling_binary("vision-stub")?,
-        sibling_binary("robot-agent")?,
-    );
+    let launcher = std::env::current_exe()
+        .map_err(|e| anyhow::anyhow!("cannot find the launcher's own executable: {e}"))?;
     let namespace = RunNamespace::new(&RunNamespace::generate_run_id())?;
     let run_id = namespace.run_id().to_string();
     let limits = Limits::for_robots(n as u32);
@@ -188,18 +208,19 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
     let log_file =
         |name: &str| std::fs::File::create(out.join("logs").join(format!("{name}.log"))).ok();
     let mut supervisor = Supervisor::new();
-    let common = |bin: &PathBuf| {
-        let mut c = Command::new(bin);
-        c.arg("--scenario")
+    let common = |process: &str| {
+        let mut c = Command::new(&launcher);
+        c.arg(process)
+            .arg("--scenario")
             .arg(&scenario_path)
             .arg("--run-id")
             .arg(&run_id);
         c
     };
-    let mut world_cmd = common(&binaries.0);
+    let mut world_cmd = common("world-sim");
     world_cmd.arg("--stats-out").arg(out.join("world-sim.json"));
     supervisor.spawn("world-sim", world_cmd, log_file("world-sim"))?;
-    let mut vision_cmd = common(&binaries.1);
+    let mut vision_cmd = common("vision-stub");
     for f in faults.iter().filter(|f| f.kind == FaultKind::Corrupt) {
         let i = robot_index(&f.target).unwrap_or(0);
         vision_cmd
@@ -208,7 +229,7 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
     }
     supervisor.spawn("vision-stub", vision_cmd, log_file("vision-stub"))?;
     for i in 0..n {
-        let mut agent_cmd = common(&binaries.2);
+        let mut agent_cmd = common("robot-agent");
         agent_cmd
             .arg("--robot")
             .arg(i.to_string())
@@ -231,11 +252,14 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
     }
 
     let object = resolved.object_polygon();
-    let outline: Vec<DVec2> = resolved
-        .robot_footprint_vertices
-        .iter()
-        .map(|v| DVec2::new(v[0], v[1]))
-        .collect();
+    let outline: Vec<DVec2> = eroded(
+        &resolved
+            .robot_footprint_vertices
+            .iter()
+            .map(|v| DVec2::new(v[0], v[1]))
+            .collect::<Vec<_>>(),
+        CONTACT_TOLERANCE_M,
+    );
     let goal = resolved.goal();
     let monitor_every = ((scenario.world.rate_hz / TRACE_HZ).round() as u64).max(1);
 

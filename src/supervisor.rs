@@ -5,7 +5,6 @@
 //! their own PIDs only, and every one is reaped.
 
 use std::os::unix::process::CommandExt;
-use std::path::PathBuf;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
@@ -33,27 +32,6 @@ pub struct Supervisor {
     children: Vec<ChildProcess>,
     group: Option<i32>,
     launcher_pid: i32,
-}
-
-/// The directory holding this executable: the sibling binaries are built next to it.
-pub fn binary_dir() -> PathBuf {
-    std::env::current_exe()
-        .ok()
-        .and_then(|p| p.parent().map(|d| d.to_path_buf()))
-        .unwrap_or_else(|| PathBuf::from("."))
-}
-
-/// Finds a sibling binary (`world-sim`, `vision-stub`, `robot-agent`) next to `caging`.
-pub fn sibling_binary(name: &str) -> anyhow::Result<PathBuf> {
-    let path = binary_dir().join(name);
-    if path.is_file() {
-        return Ok(path);
-    }
-    anyhow::bail!(
-        "cannot find the `{name}` binary next to the launcher ({}); build the whole workspace \
-         with `cargo build --release --workspace` (or run through `cargo run --release --`)",
-        path.display()
-    )
 }
 
 impl Default for Supervisor {

@@ -18,29 +18,49 @@ fn every_shipped_scenario_passes_check() {
     for entry in std::fs::read_dir(dir).unwrap() {
         let path = entry.unwrap().path();
         let out = check(&path);
-        assert_eq!(out.status.code(), Some(0), "{}: {}", path.display(), String::from_utf8_lossy(&out.stderr));
+        assert_eq!(
+            out.status.code(),
+            Some(0),
+            "{}: {}",
+            path.display(),
+            String::from_utf8_lossy(&out.stderr)
+        );
         assert!(String::from_utf8_lossy(&out.stdout).contains("robot_footprint_vertices_m"));
         count += 1;
     }
-    assert!(count >= 5, "expected at least five shipped scenarios, found {count}");
+    assert!(
+        count >= 5,
+        "expected at least five shipped scenarios, found {count}"
+    );
 }
 
 /// Writes the default scenario with one substitution and expects `run` to refuse it.
 fn refused(test: &str, find: &str, replace: &str, field: &str) {
     let default = std::fs::read_to_string(scenario("default.toml")).unwrap();
-    assert!(default.contains(find), "{find:?} not in the default scenario");
+    assert!(
+        default.contains(find),
+        "{find:?} not in the default scenario"
+    );
     let dir = out_dir(test);
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("bad.toml");
     std::fs::write(&file, default.replacen(find, replace, 1)).unwrap();
     let run_dir = dir.join("run");
     let out = run_caging(
-        &["run", file.to_str().unwrap(), "--out", run_dir.to_str().unwrap()],
+        &[
+            "run",
+            file.to_str().unwrap(),
+            "--out",
+            run_dir.to_str().unwrap(),
+        ],
         Duration::from_secs(30),
     );
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{test}: {stderr}");
-    assert!(stderr.contains(field), "{test}: message does not name {field}: {stderr}");
+    assert!(
+        stderr.contains(field),
+        "{test}: message does not name {field}: {stderr}"
+    );
     assert!(!run_dir.exists(), "{test}: a run was started");
     assert_eq!(check(&file).status.code(), Some(2));
 }
@@ -62,12 +82,22 @@ fn two_robots_are_refused() {
 
 #[test]
 fn delta2_not_below_delta1_is_refused() {
-    refused("deltas", "delta2_m = -0.15", "delta2_m = -0.01", "controller.delta2_m");
+    refused(
+        "deltas",
+        "delta2_m = -0.15",
+        "delta2_m = -0.01",
+        "controller.delta2_m",
+    );
 }
 
 #[test]
 fn a_budget_above_the_period_is_refused() {
-    refused("budget", "budget_ms = 1.0", "budget_ms = 6.0", "agents.budget_ms");
+    refused(
+        "budget",
+        "budget_ms = 1.0",
+        "budget_ms = 6.0",
+        "agents.budget_ms",
+    );
 }
 
 #[test]
@@ -77,12 +107,20 @@ fn nan_is_refused() {
 
 #[test]
 fn an_unknown_key_is_refused() {
-    refused("unknown-key", "[goal]", "[goal]\ncolour = \"red\"", "colour");
+    refused(
+        "unknown-key",
+        "[goal]",
+        "[goal]\ncolour = \"red\"",
+        "colour",
+    );
 }
 
 #[test]
 fn a_missing_file_is_refused() {
-    let out = run_caging(&["run", "/nonexistent/scenario.toml"], Duration::from_secs(30));
+    let out = run_caging(
+        &["run", "/nonexistent/scenario.toml"],
+        Duration::from_secs(30),
+    );
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/scenario.toml"));
 }
@@ -95,6 +133,11 @@ fn bad_fault_options_are_usage_errors() {
         ["run", "--chaos", "1:3"],
     ] {
         let out = run_caging(&args, Duration::from_secs(30));
-        assert_eq!(out.status.code(), Some(2), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+        assert_eq!(
+            out.status.code(),
+            Some(2),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
     }
 }

@@ -3,6 +3,8 @@
 //! logic, free of I/O and allocation, so tests drive it one cycle at a time; [`process`] wraps
 //! it in ports, threads and the real-time loop.
 
+pub mod cli;
+
 pub mod process;
 
 use caging_core::{

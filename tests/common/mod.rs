@@ -12,7 +12,9 @@ use std::time::{Duration, Instant};
 static PROCESS_GROUP_LOCK: Mutex<()> = Mutex::new(());
 
 pub fn one_group_at_a_time() -> MutexGuard<'static, ()> {
-    PROCESS_GROUP_LOCK.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+    PROCESS_GROUP_LOCK
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
 pub fn caging() -> Command {
@@ -22,7 +24,9 @@ pub fn caging() -> Command {
 }
 
 pub fn scenario(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("scenarios")
+        .join(name)
 }
 
 /// A fresh, empty folder under the target dir for one test's run.
@@ -96,10 +100,18 @@ pub fn assert_clean(report: &serde_json::Value) {
     assert!(!processes.is_empty());
     for p in processes {
         assert_ne!(p["exit"], "unknown", "{} was not reaped", p["name"]);
-        assert!(!process_exists(p["pid"].as_i64().unwrap()), "{} still exists", p["name"]);
+        assert!(
+            !process_exists(p["pid"].as_i64().unwrap()),
+            "{} still exists",
+            p["name"]
+        );
     }
     assert_eq!(report["leftover_shm"].as_array().map(Vec::len), Some(0));
-    assert!(shm_of_run(run_id).is_empty(), "left in /dev/shm: {:?}", shm_of_run(run_id));
+    assert!(
+        shm_of_run(run_id).is_empty(),
+        "left in /dev/shm: {:?}",
+        shm_of_run(run_id)
+    );
     let root = Path::new("/tmp/caging-iox2").join(run_id);
     assert!(!root.exists(), "{} left behind", root.display());
 }

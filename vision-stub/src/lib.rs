@@ -14,6 +14,8 @@
 //! - [`corrupt`]: `--corrupt` fault injection.
 //! - [`app`]: the process loop (iceoryx2 ports on the real-time loop).
 
+pub mod cli;
+
 pub mod app;
 pub mod bearings;
 pub mod corrupt;

@@ -43,6 +43,8 @@
 //! - Poses and twists are of each body's reference point (its body-frame origin), not of the
 //!   centre of mass; headings are wrapped to (−π, π].
 
+pub mod cli;
+
 pub mod run;
 
 use caging_runtime::samples::{Control, MAX_ROBOTS, Pose2, RobotTruth, Twist2, WorldState};

@@ -1,0 +1,95 @@
+//! Command line of the `world-sim` process, shared by its binary and the `caging` launcher.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use crate::World;
+use crate::run::{DeathWatch, Ports, RunOptions, run_loop};
+use caging_runtime::{RunNamespace, Scenario, shutdown};
+
+/// The caging runtime's simulated world: rapier2d physics of the object and the robots,
+/// driven by each robot's Control samples, publishing ground-truth WorldState every step.
+#[derive(Debug, clap::Parser)]
+#[command(
+    name = "world-sim",
+    version,
+    long_about = "The caging runtime's simulated world: rapier2d physics of the object and the \
+robots, driven by each robot's latest Control sample, publishing the ground-truth WorldState \
+every physics step (world.rate_hz) over iceoryx2 shared memory.\n\n\
+Normally the `caging` launcher starts it. To run it alone against a scenario file:\n\n    \
+world-sim --scenario scenarios/default.toml --run-id mytest\n\n\
+then publish Control samples on the run's caging/control/<i> services (same --run-id) and \
+subscribe to caging/world_state. Without --duration-s it runs until SIGTERM or SIGINT \
+(Ctrl-C) and then removes its shared memory. A robot whose agent node `robot-<i>` was seen \
+alive and then dies is stopped (world.dead_robot). Log level: RUST_LOG (default info).\n\n\
+Exit status: 0 on a clean stop, 2 for a bad scenario or run id, 1 for any other failure."
+)]
+pub struct Cli {
+    /// Scenario file (TOML).
+    #[arg(long, value_name = "FILE.toml")]
+    pub scenario: PathBuf,
+    /// Run id: selects the run's iceoryx2 namespace ([A-Za-z0-9_-], up to 40 characters).
+    #[arg(long, value_name = "ID")]
+    pub run_id: String,
+    /// Stop after this many seconds of simulated time (= wall time in real-time mode).
+    #[arg(long, value_name = "S")]
+    pub duration_s: Option<f64>,
+    /// Write loop statistics and rejected-sample counts as JSON to this file at exit.
+    #[arg(long, value_name = "FILE")]
+    pub stats_out: Option<PathBuf>,
+}
+
+/// The process's whole life for parsed arguments (the binary and `caging` share it).
+pub fn main(cli: Cli) -> ExitCode {
+    let resolved = match Scenario::from_file(&cli.scenario).and_then(|s| s.resolve()) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("world-sim: bad scenario: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let mut world = match World::new(&resolved) {
+        Ok(w) => w,
+        Err(e) => {
+            eprintln!("world-sim: bad scenario {}: {e}", cli.scenario.display());
+            return ExitCode::from(2);
+        }
+    };
+    if let Some(d) = cli.duration_s
+        && !(d.is_finite() && d >= 0.0)
+    {
+        eprintln!("world-sim: --duration-s must be a non-negative number (got {d})");
+        return ExitCode::from(2);
+    }
+    let namespace = match RunNamespace::new(&cli.run_id) {
+        Ok(ns) => ns,
+        Err(e) => {
+            eprintln!("world-sim: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    match run(
+        &cli,
+        &namespace,
+        &mut world,
+        resolved.scenario.world.rate_hz,
+    ) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("world-sim: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn run(cli: &Cli, namespace: &RunNamespace, world: &mut World, rate_hz: f64) -> anyhow::Result<()> {
+    shutdown::install_termination_handler()?;
+    let mut ports = Ports::open(namespace, world.robot_count())?;
+    let watch = DeathWatch::spawn(namespace.clone(), world.robot_count())?;
+    let options = RunOptions {
+        duration_s: cli.duration_s,
+        stats_out: cli.stats_out.clone(),
+    };
+    run_loop(world, &mut ports, watch.flags(), rate_hz, &options)?;
+    Ok(())
+}
