@@ -361,6 +361,53 @@ impl CageGeometry {
         own.position - DVec2::from_angle(theta).rotate(self.body.object_centroid())
     }
 
+    /// Signed clearance (as `object_clearance`) and the outward unit normal of the object at
+    /// the robot: the direction in which moving the robot increases the clearance.
+    pub fn object_contact(&self, own: Pose, object: &ObjectEstimate) -> (f64, DVec2) {
+        let rot = DVec2::from_angle(object.theta);
+        let x = DVec2::from_angle(-object.theta).rotate(own.position - object.position);
+        if let Some(fp) = &self.footprint {
+            let p1 = PPose::new(own.position, own.theta);
+            let p2 = PPose::new(object.position, object.theta);
+            return query::contact(&p1, fp, &p2, &self.object_shape, f64::MAX)
+                .ok()
+                .flatten()
+                .map_or((f64::INFINITY, DVec2::ZERO), |c| (c.dist, -c.normal1));
+        }
+        let r = match &self.shape {
+            RobotShape::Disc { radius } => *radius,
+            _ => 0.0,
+        };
+        let (mut g, mut nrm) = (f64::NEG_INFINITY, DVec2::X);
+        for &(n, h) in &self.object_halfplanes {
+            let v = n.dot(x) - h;
+            if v > g {
+                g = v;
+                nrm = n;
+            }
+        }
+        if g <= 0.0 {
+            return (g - r, rot.rotate(nrm));
+        }
+        let v = self.object.vertices();
+        let k = v.len();
+        let (mut best, mut dir) = (f64::INFINITY, nrm);
+        for i in 0..k {
+            let (a, b) = (v[i], v[(i + 1) % k]);
+            let ab = b - a;
+            let s = ((x - a).dot(ab) / ab.length_squared()).clamp(0.0, 1.0);
+            let e = x - a - ab * s;
+            let l = e.length();
+            if l < best {
+                best = l;
+                if l > 1e-12 {
+                    dir = e / l;
+                }
+            }
+        }
+        (best - r, rot.rotate(dir))
+    }
+
     /// Signed clearance between the robot and the object at the estimated pose (negative =
     /// penetration depth). Contact (0) is allowed: the C-obstacle is the open set of eq. 1.
     pub fn object_clearance(&self, own: Pose, object: &ObjectEstimate) -> f64 {

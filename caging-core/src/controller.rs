@@ -105,6 +105,9 @@ pub struct ControllerConfig {
     pub angle_margin: f64,
     /// Estimated penetration of the object that still counts as contact (m).
     pub contact_tolerance: f64,
+    /// A robot in Enclose whose winding margin is below −this (rad), i.e. the team is
+    /// clustered on one side, and that is far from its slot goes back to Approach.
+    pub reapproach_winding: f64,
 }
 
 impl Default for ControllerConfig {
@@ -127,6 +130,7 @@ impl Default for ControllerConfig {
             reapproach_gap: 1.0,
             angle_margin: 0.02,
             contact_tolerance: 0.01,
+            reapproach_winding: 0.5,
         }
     }
 }
@@ -182,6 +186,7 @@ impl ControllerConfig {
             ("reapproach_gap", self.reapproach_gap),
             ("angle_margin", self.angle_margin),
             ("contact_tolerance", self.contact_tolerance),
+            ("reapproach_winding", self.reapproach_winding),
         ];
         for (field, value) in fields {
             if !value.is_finite() {
@@ -208,6 +213,7 @@ impl ControllerConfig {
             ("hysteresis", self.hysteresis),
             ("approach_radius_margin", self.approach_radius_margin),
             ("contact_tolerance", self.contact_tolerance),
+            ("reapproach_winding", self.reapproach_winding),
         ] {
             if value < 0.0 {
                 return Err(ConfigError::Negative { field, value });
@@ -482,9 +488,18 @@ impl Controller {
         let cr = band(gr, self.coeff_right, &c);
         self.coeff_left = cl;
         self.coeff_right = cr;
-        // eq. 3: the closure term, unit gradients of the active constraints.
-        let u_close =
-            -c.k1 * (report.right.gradient * cr as f64 + report.left.gradient * cl as f64);
+        // eq. 3: the closure term, unit gradients of the active constraints. Each term is
+        // guarded against pushing into the object (see `contact_guard`).
+        let (clearance, normal) = self.geometry.object_contact(input.own, &input.object);
+        let term_r = -c.k1 * report.right.gradient * cr as f64;
+        let term_l = -c.k1 * report.left.gradient * cl as f64;
+        // Toward the right neighbour is counter-clockwise about the object.
+        let ccw = {
+            let d = input.own.position - input.object.position;
+            d.perp().normalize_or_zero()
+        };
+        let u_close = self.contact_guard(term_r, clearance, normal, ccw * cr as f64)
+            + self.contact_guard(term_l, clearance, normal, -ccw * cl as f64);
         let q = input.object.position;
         let at_goal = input.object_at_goal || (q - c.goal).length() <= c.goal_tolerance;
         let n = self.ring.len();
@@ -496,13 +511,20 @@ impl Controller {
             Mode::SafeStop => Mode::Enclose,
             m => m,
         };
+        // Approach hands over near the slot, or when the full local closure test (overlaps
+        // and winding) is nearly satisfied; pairwise overlaps alone are not enough (robots
+        // clustered on one side overlap pairwise but do not wind around the object).
+        let winding_ok = report.winding_margin > c.angle_margin;
+        let nearly_closed = gl <= c.delta1 && gr <= c.delta1 && winding_ok;
+        let far = (slot - input.own.position).length() > 2.0 * c.approach_tolerance;
+        // Clustered: the overlaps hold but the chain does not wind (the winding of pairs that
+        // do not overlap is meaningless, their witnesses are not in both C-obstacles).
+        let clustered =
+            report.winding_margin < -c.reapproach_winding && gl.max(gr) <= c.delta1 + c.hysteresis;
         mode = match mode {
-            Mode::Approach if near_slot || (gl <= c.delta1 && gr <= c.delta1) => Mode::Enclose,
+            Mode::Approach if near_slot || nearly_closed => Mode::Enclose,
             Mode::Enclose if report.closed => Mode::MaintainClosure,
-            Mode::Enclose if gl.max(gr) > c.reapproach_gap && !near_slot => {
-                let far = (slot - input.own.position).length() > 2.0 * c.approach_tolerance;
-                if far { Mode::Approach } else { Mode::Enclose }
-            }
+            Mode::Enclose if far && (clustered || gl.max(gr) > c.reapproach_gap) => Mode::Approach,
             Mode::MaintainClosure | Mode::GoToGoal | Mode::Done if !report.closed => Mode::Enclose,
             m => m,
         };
@@ -522,6 +544,12 @@ impl Controller {
 
         let u = match mode {
             Mode::Approach => self.approach_velocity(q, input.own.position, slot),
+            // eq. 3, plus a tangential spreading term while the winding condition fails, so a
+            // robot whose overlaps hold but that sits angularly on top of a neighbour's
+            // witness (a = b = 0) does not stall.
+            Mode::Enclose if !winding_ok => {
+                u_close + self.spread_velocity(q, input.own.position, &report) * c.k1
+            }
             Mode::Enclose => u_close,
             // eq. 4; the goal term pauses while the team has not confirmed closure.
             Mode::MaintainClosure if input.team_closed => u_close + self.goal_term(q) * c.k2,
@@ -545,6 +573,28 @@ impl Controller {
         out
     }
 
+    /// The closure terms never push into the object (that would squeeze it between robots and
+    /// jam; only the common goal term pushes). In contact, the blocked part of a closure term
+    /// is redirected along the object's surface towards (`around`, unit tangent) the
+    /// neighbour, so a pair blocked across the object wraps around it instead of deadlocking.
+    /// A robot the estimate says penetrates the object backs off.
+    fn contact_guard(&self, u: DVec2, clearance: f64, normal: DVec2, around: DVec2) -> DVec2 {
+        let c = &self.config;
+        let mut u = u;
+        if clearance < 0.5 * c.contact_tolerance {
+            let un = u.dot(normal);
+            if un < 0.0 {
+                let t = around - normal * around.dot(normal);
+                let t = t.normalize_or_zero();
+                u += -normal * un + t * (-un);
+            }
+        }
+        if clearance < -0.5 * c.contact_tolerance && u != DVec2::ZERO {
+            u += normal * (0.5 * c.k1);
+        }
+        u
+    }
+
     /// Slot: at the slot radius, angularly midway between the two ring neighbours. Iterated by
     /// every robot this spreads the ring evenly (cyclic averaging) without agreeing on indices.
     fn slot_target(&self, q: DVec2, own: DVec2, left: DVec2, right: DVec2, n: usize) -> DVec2 {
@@ -560,6 +610,20 @@ impl Controller {
         }
         let _ = own;
         q + DVec2::from_angle(bl + 0.5 * gap) * self.slot_radius(n)
+    }
+
+    /// Unit-bounded tangential velocity that evens the two winding steps (w_l → s → w_r about
+    /// the object): counter-clockwise when the step from the left witness is the smaller.
+    fn spread_velocity(&self, q: DVec2, own: DVec2, report: &ClosureReport) -> DVec2 {
+        let (a, s, b) = (
+            report.witness_left - q,
+            report.chain_point - q,
+            report.witness_right - q,
+        );
+        let s1 = a.perp_dot(s).atan2(a.dot(s));
+        let s2 = s.perp_dot(b).atan2(s.dot(b));
+        let dang = 0.5 * (s2 - s1);
+        (own - q).perp().normalize_or_zero() * (dang / 0.2).clamp(-1.0, 1.0)
     }
 
     /// Polar approach field: radial to the slot radius, tangential along the circle, so the

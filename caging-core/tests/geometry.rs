@@ -15,17 +15,31 @@ fn polygon_from_seed(seed: u64) -> ConvexPolygon {
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(200))]
 
-    /// D equals the convex hull of all pairwise vertex differences (hull by parry).
+    /// D equals the convex hull of all pairwise vertex differences (hull by geo, whose robust
+    /// predicates keep nearly collinear points that parry's hull tolerance drops).
     #[test]
     fn difference_body_is_hull_of_differences(seed in any::<u64>()) {
         let o = polygon_from_seed(seed);
         let d = DifferenceBody::new(&o);
         let diffs: Vec<DVec2> = o.vertices().iter()
             .flat_map(|a| o.vertices().iter().map(move |b| *a - *b)).collect();
-        let hull = PConvex::from_convex_hull(&diffs).expect("hull");
-        let hv = hull.points();
-        // Same number of sides (parry's hull drops collinear points, as D merges parallel edges).
-        prop_assert_eq!(hv.len(), d.halfplanes().len());
+        use geo::ConvexHull;
+        let points: Vec<geo::Point<f64>> = diffs.iter().map(|p| geo::Point::new(p.x, p.y)).collect();
+        let hull = geo::MultiPoint::from(points).convex_hull();
+        let mut hv: Vec<DVec2> = hull.exterior().points().map(|p| DVec2::new(p.x(), p.y())).collect();
+        hv.pop(); // the closing point repeats the first
+        let hv = &hv;
+        // D ⊆ hull: every vertex of D lies inside parry's hull. (Side counts are not compared:
+        // parry drops nearly collinear hull points by its own tolerance, D merges only exactly
+        // parallel edges within its own, and both are right.)
+        for v in d.vertices() {
+            for k in 0..hv.len() {
+                let (a, b) = (hv[k], hv[(k + 1) % hv.len()]);
+                let side = (b - a).normalize().perp_dot(*v - a);
+                prop_assert!(side >= -1e-9, "D vertex {} outside the hull by {}", v, -side);
+            }
+        }
+        // hull ⊆ D, and D's offsets are the hull's support values.
         for h in d.halfplanes() {
             let s = hv.iter().map(|v| v.dot(h.normal)).fold(f64::NEG_INFINITY, f64::max);
             prop_assert!((s - h.offset).abs() < 1e-9, "support {} vs h {}", s, h.offset);

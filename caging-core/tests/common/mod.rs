@@ -225,7 +225,7 @@ impl World {
                     .contact(self.object_pose.position, self.robots[k])
                     && dist < 0.0
                 {
-                    self.object_pose.position += n * (-dist + 1e-9);
+                    self.object_pose.position += n * (-dist + 1e-6);
                     moved = true;
                 }
             }
