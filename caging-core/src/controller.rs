@@ -318,6 +318,9 @@ pub struct Controller {
     geometry: CageGeometry,
     kinematics: Kinematics,
     mode: Mode,
+    /// The mode SafeStop interrupted: a robot stopped before it ever approached resumes in
+    /// Approach (agents start in SafeStop until their first estimate), any other in Enclose.
+    resume_mode: Mode,
     ring: Ring,
     positions: [DVec2; MAX_ROBOTS],
     coeff_left: i8,
@@ -357,6 +360,7 @@ impl Controller {
             geometry,
             kinematics,
             mode: Mode::Approach,
+            resume_mode: Mode::Approach,
             ring: Ring::new(),
             positions: [DVec2::ZERO; MAX_ROBOTS],
             coeff_left: 0,
@@ -458,6 +462,9 @@ impl Controller {
             coeff_right: 0,
         };
         let Some((l, r)) = neighbours else {
+            if self.mode != Mode::SafeStop {
+                self.resume_mode = self.mode;
+            }
             self.mode = Mode::SafeStop;
             self.coeff_left = 0;
             self.coeff_right = 0;
@@ -508,6 +515,7 @@ impl Controller {
 
         // Mode transitions (Fig. 8 plus Approach, SafeStop and Done).
         let mut mode = match self.mode {
+            Mode::SafeStop if self.resume_mode == Mode::Approach => Mode::Approach,
             Mode::SafeStop => Mode::Enclose,
             m => m,
         };

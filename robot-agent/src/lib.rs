@@ -123,7 +123,7 @@ impl Agent {
                 startup_grace_ns: 2_000_000_000,
             },
             goal: resolved.goal(),
-            goal_tolerance: s.goal.tolerance_m,
+            goal_tolerance: resolved.controller_config().goal_tolerance,
             object_omega_max: s.controller.object_omega_max_rps,
             period_ns: ms(resolved.agent_timing[robot].period_ms),
             started_ns: now_ns,

@@ -564,7 +564,9 @@ impl ResolvedScenario {
             max_turn_rate: s.robots.max_turn_rate_rps,
             lookahead: s.controller.lookahead_m,
             goal: self.goal(),
-            goal_tolerance: s.goal.tolerance_m,
+            // The team aims for the middle of the goal region: stopping right at its edge on a
+            // noisy estimate would leave the true object just outside it.
+            goal_tolerance: 0.5 * s.goal.tolerance_m,
             ..ControllerConfig::default()
         }
     }
