@@ -2,8 +2,10 @@
 //! per robot as one process group, supervises and records the run, injects faults on request,
 //! and writes the report, trace and plots.
 
+pub mod bench;
 pub mod faults;
 pub mod plots;
 pub mod report;
 pub mod run;
+pub mod soak;
 pub mod supervisor;

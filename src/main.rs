@@ -25,6 +25,9 @@ enum Cmd {
         /// Scenario file (TOML).
         scenario: PathBuf,
     },
+    /// Run many seeded `--chaos` trials and print the success rate, the worst detection time
+    /// and any leftovers (a soak: not part of the test suite).
+    Soak(caging::soak::SoakArgs),
     // The run's processes: the launcher starts its children as `caging world-sim ...` etc.,
     // so one binary built by `cargo run` is all a run needs. The same code is also built as
     // the standalone `world-sim`, `vision-stub` and `robot-agent` binaries.
@@ -34,6 +37,11 @@ enum Cmd {
     VisionStub(vision_stub::cli::Cli),
     #[command(hide = true, name = "robot-agent")]
     RobotAgent(robot_agent::cli::Cli),
+    /// Latency benchmarks: transports, sense to actuate, agent loops, control step.
+    Bench(caging::bench::BenchArgs),
+    // The echoing side of one transport case of `caging bench`.
+    #[command(hide = true, name = "bench-peer")]
+    BenchPeer(caging::bench::PeerArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -85,9 +93,24 @@ fn main() -> ExitCode {
         .init();
     let cli = Cli::parse();
     match cli.command {
+        Cmd::Soak(args) => match caging::soak::run(args) {
+            Ok(code) => ExitCode::from(code as u8),
+            Err(e) => {
+                eprintln!("caging soak: {e:#}");
+                ExitCode::from(USAGE_ERROR)
+            }
+        },
         Cmd::WorldSim(args) => world_sim::cli::main(args),
         Cmd::VisionStub(args) => vision_stub::cli::main(args),
         Cmd::RobotAgent(args) => robot_agent::cli::main(args),
+        Cmd::BenchPeer(args) => caging::bench::peer_main(args),
+        Cmd::Bench(args) => match caging::bench::run(args) {
+            Ok(code) => ExitCode::from(code as u8),
+            Err(e) => {
+                eprintln!("caging bench: {e:#}");
+                ExitCode::FAILURE
+            }
+        },
         Cmd::Check { scenario } => match load(Some(&scenario), None) {
             Ok(resolved) => {
                 println!("{} is valid. Resolved values:\n", scenario.display());

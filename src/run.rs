@@ -93,8 +93,16 @@ pub fn clean_stale_runs() {
         let Ok(namespace) = RunNamespace::new(&run_id) else {
             continue;
         };
-        let any_alive =
-            liveliness::list_nodes(&namespace).map_or(true, |nodes| nodes.iter().any(|n| n.alive));
+        // A node list that cannot be read (a process killed while it was creating its node
+        // leaves a half-written entry) counts as nobody alive: with the launcher gone, its
+        // children were killed with it (PR_SET_PDEATHSIG).
+        let any_alive = match liveliness::list_nodes(&namespace) {
+            Ok(nodes) => nodes.iter().any(|n| n.alive),
+            Err(e) => {
+                tracing::info!(run_id, "stale run's node list unreadable ({e}); removing it");
+                false
+            }
+        };
         if !any_alive {
             match liveliness::remove_run(&namespace) {
                 Ok(_) => tracing::info!(run_id, "removed a stale run left by a killed launcher"),

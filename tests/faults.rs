@@ -145,7 +145,7 @@ fn corrupted_estimates_are_rejected_the_agent_stops_safely_and_then_resumes() {
     assert!(report["agents"][0]["rejected_samples"].as_u64().unwrap() > 0);
     // world-sim validates every Control: none carried a NaN or absurd value.
     assert_eq!(
-        report["world_sim"]["rejected_controls"], 0,
+        report["world_sim"]["rejected_total"], 0,
         "{}",
         report["world_sim"]
     );

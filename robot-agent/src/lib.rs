@@ -243,6 +243,7 @@ impl Agent {
             input.object_at_goal =
                 (e.object_pose.position() - self.goal).length() <= self.goal_tolerance;
         }
+        #[allow(clippy::needless_range_loop)] // k indexes four parallel arrays
         for k in 0..self.robot_count {
             let alive = if k == self.robot {
                 true

@@ -108,7 +108,7 @@ pub fn run(
                 if record.overrun {
                     overruns += 1;
                     // Rate-limited: the first few, then every 100th.
-                    if overruns <= 5 || overruns % 100 == 0 {
+                    if overruns <= 5 || overruns.is_multiple_of(100) {
                         tracing::warn!(
                             agent = %telemetry_name,
                             cycle = record.cycle,

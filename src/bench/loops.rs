@@ -1,0 +1,345 @@
+//! The process-group benchmarks (sense to actuate, agent loops), which run the real
+//! `caging run`, and the controller's step cost.
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::Instant;
+
+use anyhow::Context;
+use caging_core::{
+    ControlInput, Controller, ControllerConfig, ConvexPolygon, Kinematics, ObjectEstimate, Pose,
+    RobotShape,
+};
+use caging_runtime::Scenario;
+use glam::DVec2;
+use serde::Serialize;
+use serde_json::Value;
+
+/// The shipped scenarios for n = 3, 8 and 32, embedded so the bench runs from any directory.
+const SCENARIOS: [(&str, &str); 3] = [
+    ("default", include_str!("../../scenarios/default.toml")),
+    (
+        "hexagon-8-diffdrive",
+        include_str!("../../scenarios/hexagon-8-diffdrive.toml"),
+    ),
+    ("large-32", include_str!("../../scenarios/large-32.toml")),
+];
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SenseResult {
+    pub scenario: String,
+    pub n: usize,
+    /// `configured` (the shipped perception latency and camera rate) or `pipeline`
+    /// (latency 0, camera rate = world rate: the transport and scheduling chain alone).
+    pub variant: String,
+    pub period_ms: f64,
+    pub configured_latency_ms: f64,
+    pub camera_rate_hz: f64,
+    pub world_rate_hz: f64,
+    pub samples: u64,
+    pub p50_us: f64,
+    pub p99_us: f64,
+    pub max_us: f64,
+    pub p99_minus_latency_us: f64,
+    /// Goal: p99 within one agent period plus 200 µs (after the configured latency).
+    pub goal_us: f64,
+    pub run_dir: String,
+    pub outcome: String,
+    pub error: Option<String>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct LoopResult {
+    pub n: usize,
+    /// `normal` or `fifo:<priority>`.
+    pub sched: String,
+    pub duration_s: f64,
+    pub cycles: u64,
+    pub overruns: u64,
+    /// Worst agent's percentiles (µs).
+    pub wake_late_p99_us: f64,
+    pub wake_late_max_us: f64,
+    pub compute_p99_us: f64,
+    pub compute_max_us: f64,
+    /// Per-agent (p99, max) wake lateness, for the plot.
+    pub per_agent_wake_late_us: Vec<[f64; 2]>,
+    pub run_dir: String,
+    pub outcome: String,
+    pub error: Option<String>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct ControlStepResult {
+    pub m: usize,
+    pub n: usize,
+    pub median_ns: f64,
+}
+
+/// Runs `caging run` (this binary) on `scenario` and returns its report.json.
+fn run_scenario(scenario: &Scenario, dir: &Path) -> anyhow::Result<Value> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let file = dir.join("bench-scenario.toml");
+    std::fs::write(&file, scenario.to_toml())
+        .with_context(|| format!("cannot write {}", file.display()))?;
+    let exe = std::env::current_exe().context("cannot find the launcher's own executable")?;
+    // A subprocess rather than caging::run::run: the run's signal handling, children and
+    // cleanup stay exactly as a user gets them, and a crash there cannot take the bench down.
+    let status = Command::new(exe)
+        .arg("run")
+        .arg(&file)
+        .arg("--out")
+        .arg(dir)
+        .arg("--quiet")
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .status()
+        .context("cannot start caging run")?;
+    let report = dir.join("report.json");
+    let text = std::fs::read_to_string(&report).with_context(|| {
+        format!(
+            "caging run exited with {status} and wrote no {}",
+            report.display()
+        )
+    })?;
+    serde_json::from_str(&text).with_context(|| format!("cannot parse {}", report.display()))
+}
+
+fn f(v: &Value, path: &[&str]) -> f64 {
+    let mut v = v;
+    for p in path {
+        v = &v[*p];
+    }
+    v.as_f64().unwrap_or(0.0)
+}
+
+fn base(index: usize, time_limit_s: f64) -> anyhow::Result<Scenario> {
+    let (name, text) = SCENARIOS[index];
+    let mut s = Scenario::from_toml(text, name).with_context(|| format!("scenario {name}"))?;
+    s.time_limit_s = time_limit_s;
+    Ok(s)
+}
+
+/// Why a run's agents did not produce what was asked, from the report and the agents' logs.
+fn run_error(report: &Value, dir: &Path) -> Option<String> {
+    let outcome = report["outcome"].as_str().unwrap_or("");
+    if outcome == "timeout" || outcome == "goal_reached" {
+        return None;
+    }
+    let mut msg = format!(
+        "{outcome}: {}",
+        report["reason"].as_str().unwrap_or("no reason given")
+    );
+    // The first error line any agent logged (e.g. SCHED_FIFO refused).
+    if let Ok(entries) = std::fs::read_dir(dir.join("logs")) {
+        for e in entries.flatten() {
+            if let Ok(text) = std::fs::read_to_string(e.path())
+                && let Some(line) = text
+                    .lines()
+                    .find(|l| l.contains("ERROR") || l.contains("error"))
+            {
+                msg.push_str(&format!(" | {}: {line}", e.file_name().to_string_lossy()));
+                break;
+            }
+        }
+    }
+    Some(msg)
+}
+
+/// Truth published by world-sim → estimate → the agent's control received by world-sim.
+pub fn sense_to_actuate(quick: bool, out: &Path) -> anyhow::Result<Vec<SenseResult>> {
+    let secs = if quick { 4.0 } else { 15.0 };
+    let mut results = Vec::new();
+    for index in 0..SCENARIOS.len() {
+        for variant in ["configured", "pipeline"] {
+            let mut s = base(index, secs)?;
+            if variant == "pipeline" {
+                // No modelled camera delay, a frame every physics tick: what is left is the
+                // chain of processes and their wake-ups.
+                s.perception.latency_ms = 0.0;
+                s.perception.rate_hz = s.world.rate_hz;
+            }
+            let resolved = s.resolve().context("resolving the bench scenario")?;
+            let n = resolved.robot_count();
+            let latency_ms = resolved.latency_ticks as f64 * 1e3 / s.world.rate_hz;
+            let period_ms = resolved
+                .agent_timing
+                .iter()
+                .map(|t| t.period_ms)
+                .fold(0.0, f64::max);
+            let dir = out.join(format!("sense-{}-{variant}", s.name));
+            eprintln!("  sense n = {n} {variant} ({secs} s)");
+            let mut r = SenseResult {
+                scenario: s.name.clone(),
+                n,
+                variant: variant.into(),
+                period_ms,
+                configured_latency_ms: latency_ms,
+                camera_rate_hz: s.perception.rate_hz,
+                world_rate_hz: s.world.rate_hz,
+                samples: 0,
+                p50_us: 0.0,
+                p99_us: 0.0,
+                max_us: 0.0,
+                p99_minus_latency_us: 0.0,
+                goal_us: period_ms * 1e3 + 200.0,
+                run_dir: dir.display().to_string(),
+                outcome: String::new(),
+                error: None,
+            };
+            match run_scenario(&s, &dir) {
+                Ok(report) => {
+                    let lat = &report["latency"];
+                    r.samples = lat["samples"].as_u64().unwrap_or(0);
+                    r.p50_us = f(lat, &["truth_to_control_us", "p50"]);
+                    r.p99_us = f(lat, &["truth_to_control_us", "p99"]);
+                    r.max_us = f(lat, &["truth_to_control_us", "max"]);
+                    r.p99_minus_latency_us = r.p99_us - latency_ms * 1e3;
+                    r.outcome = report["outcome"].as_str().unwrap_or("").into();
+                    r.error = run_error(&report, &dir);
+                }
+                Err(e) => r.error = Some(format!("{e:#}")),
+            }
+            results.push(r);
+        }
+    }
+    Ok(results)
+}
+
+/// 1 kHz agent loops with a 200 µs budget, with and without SCHED_FIFO.
+pub fn agent_loops(quick: bool, out: &Path) -> anyhow::Result<Vec<LoopResult>> {
+    const FIFO_PRIORITY: i32 = 50;
+    let mut results = Vec::new();
+    for index in 0..SCENARIOS.len() {
+        for fifo in [None, Some(FIFO_PRIORITY)] {
+            let mut s = base(index, 0.0)?;
+            let n = s.robots.count as usize;
+            // The goal is stated for n = 8 under SCHED_FIFO over 60 s.
+            s.time_limit_s = match (quick, n, fifo) {
+                (true, _, _) => 4.0,
+                (false, 8, Some(_)) => 60.0,
+                (false, _, _) => 20.0,
+            };
+            s.agents.period_ms = 1.0;
+            s.agents.budget_ms = 0.2;
+            s.agents.fifo_priority = fifo;
+            s.agents.overrides.clear();
+            let sched = fifo.map_or("normal".to_string(), |p| format!("fifo:{p}"));
+            let dir = out.join(format!("loops-{}-{}", s.name, sched.replace(':', "")));
+            eprintln!("  loops n = {n} {sched} ({} s)", s.time_limit_s);
+            let mut r = LoopResult {
+                n,
+                sched,
+                duration_s: s.time_limit_s,
+                cycles: 0,
+                overruns: 0,
+                wake_late_p99_us: 0.0,
+                wake_late_max_us: 0.0,
+                compute_p99_us: 0.0,
+                compute_max_us: 0.0,
+                per_agent_wake_late_us: Vec::new(),
+                run_dir: dir.display().to_string(),
+                outcome: String::new(),
+                error: None,
+            };
+            match run_scenario(&s, &dir) {
+                Ok(report) => {
+                    let agents = report["agents"].as_array().cloned().unwrap_or_default();
+                    for a in &agents {
+                        r.cycles += a["cycles"].as_u64().unwrap_or(0);
+                        r.overruns += a["overruns"].as_u64().unwrap_or(0);
+                        let late = [
+                            f(a, &["wake_late_us", "p99"]),
+                            f(a, &["wake_late_us", "max"]),
+                        ];
+                        r.wake_late_p99_us = r.wake_late_p99_us.max(late[0]);
+                        r.wake_late_max_us = r.wake_late_max_us.max(late[1]);
+                        r.compute_p99_us = r.compute_p99_us.max(f(a, &["compute_us", "p99"]));
+                        r.compute_max_us = r.compute_max_us.max(f(a, &["compute_us", "max"]));
+                        r.per_agent_wake_late_us.push(late);
+                    }
+                    r.outcome = report["outcome"].as_str().unwrap_or("").into();
+                    r.error = run_error(&report, &dir);
+                    if r.error.is_none() && agents.len() < n {
+                        r.error = Some(format!("only {} of {n} agents reported", agents.len()));
+                    }
+                }
+                Err(e) => r.error = Some(format!("{e:#}")),
+            }
+            results.push(r);
+        }
+    }
+    Ok(results)
+}
+
+/// The same input as caging-core's criterion bench: n robots evenly on the slot circle.
+fn input_for(n: usize, radius: f64) -> ControlInput {
+    let mut input = ControlInput {
+        own_index: 0,
+        object: ObjectEstimate {
+            position: DVec2::ZERO,
+            theta: 0.2,
+            delta: 0.05,
+        },
+        inputs_valid: true,
+        team_closed: true,
+        ..Default::default()
+    };
+    for k in 0..n {
+        input.teammates[k] = Pose::new(
+            DVec2::from_angle(k as f64 * std::f64::consts::TAU / n as f64) * radius,
+            0.0,
+        );
+        input.valid[k] = true;
+    }
+    input.own = input.teammates[0];
+    input
+}
+
+/// Median per-step time over batches (the median resists the noise of a shared machine).
+fn time_step(m: usize, n: usize, batches: usize) -> f64 {
+    const BATCH: u32 = 2_000;
+    let object = ConvexPolygon::regular(m, 0.5).expect("a regular polygon");
+    let mut ctl = Controller::new(
+        ControllerConfig::default(),
+        &object,
+        RobotShape::Disc { radius: 0.05 },
+        Kinematics::Holonomic,
+    )
+    .expect("a valid controller");
+    let input = input_for(n, ctl.slot_radius(n));
+    for _ in 0..BATCH {
+        std::hint::black_box(ctl.step(std::hint::black_box(&input)));
+    }
+    let mut per_step: Vec<f64> = (0..batches)
+        .map(|_| {
+            let t = Instant::now();
+            for _ in 0..BATCH {
+                std::hint::black_box(ctl.step(std::hint::black_box(&input)));
+            }
+            t.elapsed().as_nanos() as f64 / BATCH as f64
+        })
+        .collect();
+    per_step.sort_by(f64::total_cmp);
+    per_step[per_step.len() / 2]
+}
+
+pub fn control_step(quick: bool) -> Vec<ControlStepResult> {
+    let batches = if quick { 15 } else { 101 };
+    let mut out = Vec::new();
+    for m in [3, 4, 8, 16, 32] {
+        out.push(ControlStepResult {
+            m,
+            n: 8,
+            median_ns: time_step(m, 8, batches),
+        });
+    }
+    for n in [3, 16, 32, 64] {
+        out.push(ControlStepResult {
+            m: 8,
+            n,
+            median_ns: time_step(8, n, batches),
+        });
+    }
+    out
+}

@@ -1,0 +1,262 @@
+//! `caging bench`: latency benchmarks of this runtime side by side with what users would pick
+//! instead (issue 6). One run measures, on this machine and under the same load:
+//!
+//! 1. transport one-way latency, cross-process (the peer is this binary re-executed as the
+//!    hidden `bench-peer` subcommand) for our typed ports, raw iceoryx2, Unix domain sockets,
+//!    UDP on loopback, and an in-process crossbeam channel as the floor;
+//! 2. sense to actuate inside the real process group (`caging run`) for n = 3, 8, 32;
+//! 3. agent loop timing at 1 kHz / 200 µs budget with and without SCHED_FIFO;
+//! 4. the controller's step cost against object edges m and team size n.
+//!
+//! Ratios measured in the same run are the headline, since absolute times move with the
+//! machine and its load.
+
+mod loops;
+mod plots;
+mod transport;
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use serde::Serialize;
+
+pub use loops::{ControlStepResult, LoopResult, SenseResult};
+pub use transport::{PeerArgs, TransportResult, peer_main};
+
+/// Arguments of `caging bench`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct BenchArgs {
+    /// Fewer samples and shorter runs: finishes in a couple of minutes.
+    #[arg(long)]
+    pub quick: bool,
+    /// Folder for bench.json and the SVG plots (default: runs/<timestamp>-bench).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Samples per transport case (overrides the --quick / full default). For tests.
+    #[arg(long, hide = true)]
+    pub samples: Option<u64>,
+    /// Comma-separated sections to run: transport, sense, loops, step (default: all).
+    #[arg(long, hide = true, value_delimiter = ',')]
+    pub sections: Vec<String>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Machine {
+    pub nproc: usize,
+    pub cpu_model: String,
+    pub kernel: String,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Ratio {
+    pub what: String,
+    pub ratio: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchReport {
+    pub command: String,
+    pub quick: bool,
+    pub machine: Machine,
+    pub wall_time_s: f64,
+    pub transport: Vec<TransportResult>,
+    /// p50 ratios at the pose and control sample sizes (ours / other; < 1 means ours is faster).
+    pub ratios: Vec<Ratio>,
+    pub sense_to_actuate: Vec<SenseResult>,
+    pub loops: Vec<LoopResult>,
+    pub control_step: Vec<ControlStepResult>,
+}
+
+fn machine() -> Machine {
+    let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let cpu_model = cpuinfo
+        .lines()
+        .find(|l| l.starts_with("model name"))
+        .and_then(|l| l.split(':').nth(1))
+        .map(|s| s.trim().to_string())
+        .unwrap_or_else(|| "unknown".into());
+    let kernel = std::fs::read_to_string("/proc/sys/kernel/osrelease")
+        .unwrap_or_default()
+        .trim()
+        .to_string();
+    Machine {
+        nproc: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        cpu_model,
+        kernel,
+    }
+}
+
+fn wants(args: &BenchArgs, section: &str) -> bool {
+    args.sections.is_empty() || args.sections.iter().any(|s| s == section)
+}
+
+/// Runs the benchmarks and writes bench.json and the plots. Returns the process exit code.
+pub fn run(args: BenchArgs) -> anyhow::Result<i32> {
+    let started = Instant::now();
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| crate::run::default_out_dir("bench"));
+    std::fs::create_dir_all(&out)
+        .with_context(|| format!("cannot create the bench folder {}", out.display()))?;
+    caging_runtime::shutdown::install_termination_handler()
+        .map_err(|e| anyhow::anyhow!("cannot install the signal handler: {e}"))?;
+
+    let samples = args
+        .samples
+        .unwrap_or(if args.quick { 2_000 } else { 20_000 });
+    let mut report = BenchReport {
+        command: std::env::args().collect::<Vec<_>>().join(" "),
+        quick: args.quick,
+        machine: machine(),
+        wall_time_s: 0.0,
+        transport: Vec::new(),
+        ratios: Vec::new(),
+        sense_to_actuate: Vec::new(),
+        loops: Vec::new(),
+        control_step: Vec::new(),
+    };
+    if wants(&args, "transport") {
+        eprintln!("bench: transport ({samples} samples per case)");
+        report.transport = transport::run_all(samples)?;
+        report.ratios = transport::ratios(&report.transport);
+    }
+    if wants(&args, "step") {
+        eprintln!("bench: control step");
+        report.control_step = loops::control_step(args.quick);
+    }
+    if wants(&args, "sense") {
+        eprintln!("bench: sense to actuate (real process group)");
+        report.sense_to_actuate = loops::sense_to_actuate(args.quick, &out)?;
+    }
+    if wants(&args, "loops") {
+        eprintln!("bench: agent loops at 1 kHz, 200 µs budget");
+        report.loops = loops::agent_loops(args.quick, &out)?;
+    }
+    report.wall_time_s = started.elapsed().as_secs_f64();
+
+    let json = out.join("bench.json");
+    std::fs::write(&json, serde_json::to_string_pretty(&report)?)
+        .with_context(|| format!("cannot write {}", json.display()))?;
+    let mut written = vec![json];
+    written.extend(plots::write_all(&report, &out)?);
+    print_table(&report);
+    println!();
+    for p in written {
+        println!("wrote {}", p.display());
+    }
+    Ok(0)
+}
+
+fn print_table(r: &BenchReport) {
+    println!(
+        "\nmachine: {} CPUs, {}, kernel {}",
+        r.machine.nproc, r.machine.cpu_model, r.machine.kernel
+    );
+    if !r.transport.is_empty() {
+        println!("\n== transport, cross-process one-way latency (µs) ==");
+        println!(
+            "{:<10} {:<6} {:>12} {:>9} {:>9} {:>9} {:>9} {:>9} {:>5}",
+            "transport", "mode", "payload", "bytes", "p50", "p99", "p99.9", "max", "lost"
+        );
+        for t in &r.transport {
+            if let Some(note) = &t.skipped {
+                println!(
+                    "{:<10} {:<6} {:>12} {:>9}  skipped: {note}",
+                    t.transport, t.mode, t.payload, t.bytes
+                );
+                continue;
+            }
+            println!(
+                "{:<10} {:<6} {:>12} {:>9} {:>9.2} {:>9.2} {:>9.2} {:>9.1} {:>5}",
+                t.transport,
+                t.mode,
+                t.payload,
+                t.bytes,
+                t.p50_us,
+                t.p99_us,
+                t.p999_us,
+                t.max_us,
+                t.lost
+            );
+        }
+        println!("\n== ratios (p50, ours / other) ==");
+        for x in &r.ratios {
+            println!("{:<48} {:>7.3}", x.what, x.ratio);
+        }
+    }
+    if !r.control_step.is_empty() {
+        println!("\n== control step (median ns per step) ==");
+        for c in &r.control_step {
+            println!("m = {:>2}, n = {:>2}: {:>8.0} ns", c.m, c.n, c.median_ns);
+        }
+    }
+    if !r.sense_to_actuate.is_empty() {
+        println!("\n== sense to actuate: truth published -> control received by world-sim (µs) ==");
+        println!(
+            "{:<10} {:>3} {:<10} {:>7} {:>9} {:>9} {:>9} {:>10} {:>10} {:>8}",
+            "scenario",
+            "n",
+            "variant",
+            "period",
+            "p50",
+            "p99",
+            "max",
+            "cfg lat",
+            "p99-lat",
+            "samples"
+        );
+        for s in &r.sense_to_actuate {
+            println!(
+                "{:<10} {:>3} {:<10} {:>5.1}ms {:>9.0} {:>9.0} {:>9.0} {:>8.1}ms {:>10.0} {:>8}",
+                s.scenario,
+                s.n,
+                s.variant,
+                s.period_ms,
+                s.p50_us,
+                s.p99_us,
+                s.max_us,
+                s.configured_latency_ms,
+                s.p99_minus_latency_us,
+                s.samples
+            );
+            if let Some(e) = &s.error {
+                println!("    error: {e}");
+            }
+        }
+    }
+    if !r.loops.is_empty() {
+        println!("\n== agent loops, 1 kHz, 200 µs budget (worst agent, µs) ==");
+        println!(
+            "{:>3} {:<6} {:>6} {:>9} {:>9} {:>10} {:>10} {:>10} {:>10}",
+            "n",
+            "sched",
+            "secs",
+            "cycles",
+            "overruns",
+            "late p99",
+            "late max",
+            "comp p99",
+            "comp max"
+        );
+        for l in &r.loops {
+            println!(
+                "{:>3} {:<6} {:>6.0} {:>9} {:>9} {:>10.1} {:>10.1} {:>10.1} {:>10.1}",
+                l.n,
+                l.sched,
+                l.duration_s,
+                l.cycles,
+                l.overruns,
+                l.wake_late_p99_us,
+                l.wake_late_max_us,
+                l.compute_p99_us,
+                l.compute_max_us
+            );
+            if let Some(e) = &l.error {
+                println!("    note: {e}");
+            }
+        }
+    }
+    println!("\nwall time {:.0} s", r.wall_time_s);
+}

@@ -1,0 +1,206 @@
+//! `caging soak`: many seeded `--chaos` runs, one after another, each a real process group;
+//! prints the success rate, the worst detection time and anything left behind.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+
+#[derive(Debug, clap::Args)]
+pub struct SoakArgs {
+    /// Scenario to soak (needs at least 3 + K robots).
+    #[arg(long, default_value = "scenarios/pentagon-5.toml")]
+    pub scenario: PathBuf,
+    /// Number of trials; trial k uses chaos seed k.
+    #[arg(long, default_value_t = 50)]
+    pub trials: u64,
+    /// Agents killed per trial.
+    #[arg(long, default_value_t = 1)]
+    pub kills: usize,
+    /// Folder for the trials' run folders and soak.json.
+    #[arg(long, default_value = "runs/soak")]
+    pub out: PathBuf,
+}
+
+#[derive(Debug, Serialize)]
+struct Trial {
+    seed: u64,
+    exit_code: Option<i32>,
+    outcome: String,
+    caged_throughout: bool,
+    worst_detection_ms: Option<f64>,
+    hung: bool,
+    leftover_shm: Vec<String>,
+    leftover_processes: Vec<String>,
+}
+
+#[derive(Debug, Serialize)]
+struct Summary {
+    scenario: String,
+    trials: u64,
+    kills_per_trial: usize,
+    successes: u64,
+    success_rate: f64,
+    hangs: u64,
+    worst_detection_ms: Option<f64>,
+    leftovers: u64,
+    runs: Vec<Trial>,
+}
+
+fn process_alive(pid: i64) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| !s.contains(") Z "))
+}
+
+fn shm_with_prefix(prefix: &str) -> Vec<String> {
+    std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.filter_map(|e| e.ok())
+                .map(|e| e.file_name().to_string_lossy().to_string())
+                .filter(|n| n.starts_with(prefix))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+fn run_trial(exe: &Path, args: &SoakArgs, seed: u64, time_limit_s: f64) -> anyhow::Result<Trial> {
+    let dir = args.out.join(format!("trial-{seed:03}"));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut child = Command::new(exe)
+        .arg("run")
+        .arg(&args.scenario)
+        .arg("--quiet")
+        .arg("--chaos")
+        .arg(format!("{seed}:{}", args.kills))
+        .arg("--out")
+        .arg(&dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()?;
+    // The launcher ends itself at the time limit; anything beyond it plus a margin is a hang.
+    let deadline = Instant::now() + Duration::from_secs_f64(time_limit_s + 60.0);
+    let mut hung = false;
+    let status = loop {
+        if let Some(status) = child.try_wait()? {
+            break Some(status);
+        }
+        if Instant::now() > deadline {
+            hung = true;
+            let _ = child.kill();
+            let _ = child.wait();
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let report: Option<serde_json::Value> = std::fs::read_to_string(dir.join("report.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok());
+    let mut trial = Trial {
+        seed,
+        exit_code: status.and_then(|s| s.code()),
+        outcome: "no report".to_string(),
+        caged_throughout: false,
+        worst_detection_ms: None,
+        hung,
+        leftover_shm: Vec::new(),
+        leftover_processes: Vec::new(),
+    };
+    if let Some(r) = report {
+        trial.outcome = r["outcome"].as_str().unwrap_or("?").to_string();
+        let faults = r["faults"].as_array().cloned().unwrap_or_default();
+        trial.caged_throughout = faults.iter().all(|f| f["caged_throughout"] == true)
+            && r["closure"]["soundness_violations"] == 0;
+        trial.worst_detection_ms = faults
+            .iter()
+            .map(|f| f["detected_after_ms"].as_f64().unwrap_or(f64::INFINITY))
+            .reduce(f64::max);
+        if let Some(run_id) = r["run_id"].as_str() {
+            trial.leftover_shm = shm_with_prefix(&format!("cg_{run_id}_"));
+        }
+        for p in r["processes"].as_array().into_iter().flatten() {
+            if p["pid"].as_i64().is_some_and(process_alive) {
+                trial
+                    .leftover_processes
+                    .push(p["name"].as_str().unwrap_or("?").to_string());
+            }
+        }
+    }
+    Ok(trial)
+}
+
+pub fn run(args: SoakArgs) -> anyhow::Result<i32> {
+    let scenario = caging_runtime::Scenario::from_file(&args.scenario)?;
+    let resolved = scenario.resolve()?;
+    if resolved.robot_count() < 3 + args.kills {
+        anyhow::bail!(
+            "{} has {} robots: {} kills would leave fewer than 3",
+            args.scenario.display(),
+            resolved.robot_count(),
+            args.kills
+        );
+    }
+    std::fs::create_dir_all(&args.out)?;
+    let exe = std::env::current_exe()?;
+    let mut runs = Vec::new();
+    for seed in 1..=args.trials {
+        let trial = run_trial(&exe, &args, seed, resolved.scenario.time_limit_s)?;
+        let ok = trial.outcome == "goal_reached" && trial.caged_throughout;
+        eprintln!(
+            "soak {seed}/{}: {} caged_throughout={} detection={} ms{}{}",
+            args.trials,
+            trial.outcome,
+            trial.caged_throughout,
+            trial
+                .worst_detection_ms
+                .map_or("-".to_string(), |d| format!("{d:.1}")),
+            if trial.hung { " HUNG" } else { "" },
+            if ok { "" } else { "  <- failure" }
+        );
+        runs.push(trial);
+    }
+    let successes = runs
+        .iter()
+        .filter(|t| t.outcome == "goal_reached" && t.caged_throughout)
+        .count() as u64;
+    let leftovers = runs
+        .iter()
+        .map(|t| (t.leftover_shm.len() + t.leftover_processes.len()) as u64)
+        .sum();
+    let summary = Summary {
+        scenario: args.scenario.display().to_string(),
+        trials: args.trials,
+        kills_per_trial: args.kills,
+        successes,
+        success_rate: successes as f64 / args.trials.max(1) as f64,
+        hangs: runs.iter().filter(|t| t.hung).count() as u64,
+        worst_detection_ms: runs
+            .iter()
+            .filter_map(|t| t.worst_detection_ms)
+            .reduce(f64::max),
+        leftovers,
+        runs,
+    };
+    std::fs::write(
+        args.out.join("soak.json"),
+        serde_json::to_string_pretty(&summary)?,
+    )?;
+    println!(
+        "soak: {}/{} succeeded ({:.0}%: goal reached, object caged throughout), {} hangs, worst detection {} ms, {} leftover processes or shared-memory files",
+        summary.successes,
+        summary.trials,
+        100.0 * summary.success_rate,
+        summary.hangs,
+        summary
+            .worst_detection_ms
+            .map_or("-".to_string(), |d| format!("{d:.1}")),
+        summary.leftovers
+    );
+    println!("details: {}", args.out.join("soak.json").display());
+    Ok(
+        if summary.success_rate >= 0.95 && summary.hangs == 0 && leftovers == 0 {
+            0
+        } else {
+            1
+        },
+    )
+}
