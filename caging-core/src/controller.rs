@@ -261,6 +261,11 @@ pub struct ControlInput {
     /// Every alive teammate's status also claims closure: gates the goal term.
     pub team_closed: bool,
     pub object_at_goal: bool,
+    /// Bodies of lost neighbours (a dead robot's body stays where it stopped). While the team
+    /// re-closes without them, the robot keeps overlapping them too, so the cage they were part
+    /// of holds until the new ring has closed (beyond the paper: losing a robot).
+    pub anchors: [Pose; 2],
+    pub anchor_valid: [bool; 2],
 }
 
 impl Default for ControlInput {
@@ -274,6 +279,8 @@ impl Default for ControlInput {
             inputs_valid: false,
             team_closed: false,
             object_at_goal: false,
+            anchors: [Pose::default(); 2],
+            anchor_valid: [false; 2],
         }
     }
 }
@@ -550,18 +557,28 @@ impl Controller {
         }
         self.mode = mode;
 
+        // Keep overlapping lost neighbours' bodies (pull back when G rises past δ1).
+        let mut u_anchor = DVec2::ZERO;
+        for (anchor, valid) in input.anchors.iter().zip(input.anchor_valid) {
+            if valid {
+                let pair = self.geometry.pair(input.own, *anchor, &input.object);
+                if pair.constraint.value >= c.delta1 - c.hysteresis {
+                    u_anchor -= pair.constraint.gradient * c.k1;
+                }
+            }
+        }
         let u = match mode {
             Mode::Approach => self.approach_velocity(q, input.own.position, slot),
             // eq. 3, plus a tangential spreading term while the winding condition fails, so a
             // robot whose overlaps hold but that sits angularly on top of a neighbour's
             // witness (a = b = 0) does not stall.
             Mode::Enclose if !winding_ok => {
-                u_close + self.spread_velocity(q, input.own.position, &report) * c.k1
+                u_close + self.spread_velocity(q, input.own.position, &report) * c.k1 + u_anchor
             }
-            Mode::Enclose => u_close,
+            Mode::Enclose => u_close + u_anchor,
             // eq. 4; the goal term pauses while the team has not confirmed closure.
             Mode::MaintainClosure if input.team_closed => u_close + self.goal_term(q) * c.k2,
-            Mode::MaintainClosure => u_close,
+            Mode::MaintainClosure => u_close + u_anchor,
             // eq. 6.
             Mode::GoToGoal => self.goal_term(q) * c.k2,
             Mode::SafeStop | Mode::Done => DVec2::ZERO,

@@ -53,6 +53,7 @@ pub struct LoopResult {
     pub n: usize,
     /// `normal` or `fifo:<priority>`.
     pub sched: String,
+    /// Simulated seconds the run lasted (it stops early at the goal).
     pub duration_s: f64,
     pub cycles: u64,
     pub overruns: u64,
@@ -259,6 +260,8 @@ pub fn agent_loops(quick: bool, out: &Path) -> anyhow::Result<Vec<LoopResult>> {
                         r.per_agent_wake_late_us.push(late);
                     }
                     r.outcome = report["outcome"].as_str().unwrap_or("").into();
+                    // A run ends early when the goal is reached: report what actually ran.
+                    r.duration_s = f(&report, &["sim_time_s"]);
                     r.error = run_error(&report, &dir);
                     if r.error.is_none() && agents.len() < n {
                         r.error = Some(format!("only {} of {n} agents reported", agents.len()));
