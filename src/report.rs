@@ -120,6 +120,8 @@ pub struct TraceRow {
     pub t: f64,
     pub object: [f64; 3],
     pub robots: Vec<TraceRobot>,
+    /// The truth monitor's verdict on this tick.
+    pub caged: bool,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -160,7 +162,7 @@ pub fn write_trace(path: &Path, robots: usize, rows: &[TraceRow]) -> anyhow::Res
                 u8::from(r.closed)
             )?;
         }
-        writeln!(out)?;
+        writeln!(out, ",{}", u8::from(row.caged))?;
     }
     out.flush()?;
     Ok(())

@@ -524,6 +524,7 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
                         }
                     })
                     .collect(),
+                caged,
             });
             if w.object_at_goal == 1 && time_to_goal.is_none() {
                 time_to_goal = Some(t);
