@@ -85,12 +85,7 @@ fn load(path: Option<&PathBuf>, seed: Option<u64>) -> Result<ResolvedScenario, S
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    caging_runtime::logging::init("warn");
     let cli = Cli::parse();
     match cli.command {
         Cmd::Soak(args) => match caging::soak::run(args) {

@@ -10,7 +10,8 @@ use plotters::prelude::*;
 
 use crate::report::{AgentEntry, TraceRow};
 
-const PALETTE: [RGBColor; 8] = [
+/// The plots' colours (one per robot or per transport), shared by every SVG the tool draws.
+pub const PALETTE: [RGBColor; 10] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),
@@ -18,6 +19,8 @@ const PALETTE: [RGBColor; 8] = [
     RGBColor(148, 103, 189),
     RGBColor(140, 86, 75),
     RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
     RGBColor(23, 190, 207),
 ];
 

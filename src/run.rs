@@ -99,7 +99,10 @@ pub fn clean_stale_runs() {
         let any_alive = match liveliness::list_nodes(&namespace) {
             Ok(nodes) => nodes.iter().any(|n| n.alive),
             Err(e) => {
-                tracing::info!(run_id, "stale run's node list unreadable ({e}); removing it");
+                tracing::info!(
+                    run_id,
+                    "stale run's node list unreadable ({e}); removing it"
+                );
                 false
             }
         };
@@ -416,7 +419,8 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
         })?;
         for sub in &mut control_subs {
             sub.for_each(|c| {
-                if c.truth_stamp_ns != 0 {
+                // A SafeStop command answers no fresh estimate: its age is not pipeline latency.
+                if c.truth_stamp_ns != 0 && c.mode != Mode::SafeStop as u8 {
                     latency.saturating_record(now_ns.saturating_sub(c.truth_stamp_ns).max(1));
                 }
             })?;
@@ -765,7 +769,7 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
         latency: LatencyStats {
             truth_to_control_us: percentiles_us(&latency),
             samples: latency.len(),
-            measured_at: "the launcher's Control subscriber, polled every 2 ms (an upper bound on what world-sim sees)".to_string(),
+            measured_at: "the launcher's Control subscriber, polled every 2 ms (an upper bound on what world-sim sees); SafeStop commands excluded".to_string(),
         },
         faults: fault_records,
         processes,

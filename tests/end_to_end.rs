@@ -65,38 +65,13 @@ fn the_pentagon_scenario_reaches_the_goal() {
 fn sigterm_mid_run_stops_the_group_cleanly_and_reports_aborted() {
     let _group = one_group_at_a_time();
     let out = out_dir("sigterm");
-    let mut child = caging()
-        .args(["run", "--out", out.to_str().unwrap()])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let run = Watched::spawn(&["run", "--out", out.to_str().unwrap()]);
     // Mid-run means: the launcher has printed a progress line (it does so once the world is
-    // stepping and the agents report). Read its stderr on a thread so a hang cannot block us.
-    let stderr = child.stderr.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    let reader = std::thread::spawn(move || {
-        use std::io::BufRead;
-        for line in std::io::BufReader::new(stderr)
-            .lines()
-            .map_while(Result::ok)
-        {
-            let _ = tx.send(line);
-        }
-    });
-    let deadline = std::time::Instant::now() + Duration::from_secs(60);
-    loop {
-        let line = rx
-            .recv_timeout(deadline.saturating_duration_since(std::time::Instant::now()))
-            .expect("no progress line from the launcher within 60 s");
-        if line.contains("caging: t=") {
-            break;
-        }
-    }
+    // stepping and the agents report).
+    run.wait_for("caging: t=", Duration::from_secs(60), |_| {});
     // SAFETY: kill with the PID of our own, unreaped child.
-    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
-    let output = wait_with_watchdog(child, Duration::from_secs(30));
-    reader.join().unwrap();
+    unsafe { libc::kill(run.child.id() as i32, libc::SIGTERM) };
+    let output = run.finish(Duration::from_secs(30));
     assert_eq!(output.status.code(), Some(1));
     let report = read_report(&out);
     assert_eq!(report["outcome"], "aborted", "{}", report["reason"]);

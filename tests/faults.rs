@@ -3,7 +3,6 @@
 
 mod common;
 
-use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use common::*;
@@ -72,12 +71,18 @@ fn killing_two_of_six_one_after_the_other_still_reaches_the_goal() {
     for k in 0..2 {
         let f = fault(&report, k);
         assert!(detected_ms(f) <= 100.0, "{f}");
-        assert!(f["recaged_after_s"].as_f64().is_some(), "never re-caged: {f}");
+        assert!(
+            f["recaged_after_s"].as_f64().is_some(),
+            "never re-caged: {f}"
+        );
         // Known limit: when the four survivors must spread out again (Approach) to re-close,
         // the cage opens while they do, so "caged throughout" is not asserted for this case;
         // how far the object moved before the new cage closed is.
         let moved = f["object_moved_before_recaged_m"].as_f64().unwrap();
-        assert!(moved < 0.1, "the object moved {moved} m before it was re-caged: {f}");
+        assert!(
+            moved < 0.1,
+            "the object moved {moved} m before it was re-caged: {f}"
+        );
     }
     assert_clean(&report);
 }
@@ -183,47 +188,25 @@ fn children_of(parent: u32) -> Vec<i64> {
 fn a_sigkilled_launcher_leaves_no_child_and_the_next_run_starts_clean() {
     let _group = one_group_at_a_time();
     let out = out_dir("kill-launcher");
-    let mut launcher = caging()
-        .args(["run", "--out", out.to_str().unwrap()])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stderr = launcher.stderr.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    let reader = std::thread::spawn(move || {
-        use std::io::BufRead;
-        for line in std::io::BufReader::new(stderr)
-            .lines()
-            .map_while(Result::ok)
-        {
-            let _ = tx.send(line);
-        }
-    });
+    let run = Watched::spawn(&["run", "--out", out.to_str().unwrap()]);
     // The run id is in the start line; mid-run is the first progress line.
     let mut run_id = None;
-    let deadline = Instant::now() + Duration::from_secs(60);
-    loop {
-        let line = rx
-            .recv_timeout(deadline.saturating_duration_since(Instant::now()))
-            .expect("no progress from the launcher");
+    run.wait_for("caging: t=", Duration::from_secs(60), |line| {
         if let Some(rest) = line.strip_prefix("caging: run ") {
             run_id = rest.split_whitespace().next().map(str::to_string);
         }
-        if line.contains("caging: t=") {
-            break;
-        }
-    }
+    });
     let run_id = run_id.expect("the launcher printed its run id");
-    let children = children_of(launcher.id());
+    let children = children_of(run.child.id());
     assert!(
         children.len() >= 5,
         "expected world-sim, vision-stub and 3 agents: {children:?}"
     );
 
-    launcher.kill().unwrap(); // SIGKILL: no cleanup in the launcher
-    launcher.wait().unwrap();
-    reader.join().unwrap();
+    // SIGKILL: no cleanup in the launcher.
+    // SAFETY: kill with the PID of our own, unreaped child.
+    unsafe { libc::kill(run.child.id() as i32, libc::SIGKILL) };
+    run.finish(Duration::from_secs(10));
     let deadline = Instant::now() + Duration::from_secs(10);
     while children.iter().any(|&pid| process_exists(pid)) {
         assert!(

@@ -292,22 +292,22 @@ impl Agent {
         // part of, so keep overlapping it until the re-linked ring has closed.
         if let Some((l, r)) = self.last_neighbours {
             for k in [l, r] {
-                if self.last_alive[k] == 1 && alive_view[k] == 0 && !self.anchors.contains(&Some(k)) {
-                    if let Some(slot) = self.anchors.iter_mut().find(|a| a.is_none()) {
-                        *slot = Some(k);
-                        self.anchors_since_ns = now_ns;
-                    }
+                let lost_now = self.last_alive[k] == 1 && alive_view[k] == 0;
+                if lost_now
+                    && !self.anchors.contains(&Some(k))
+                    && let Some(slot) = self.anchors.iter_mut().find(|a| a.is_none())
+                {
+                    *slot = Some(k);
+                    self.anchors_since_ns = now_ns;
                 }
             }
         }
         // Closure claims older than the loss say nothing about the new ring: hold the anchors
         // long enough for every teammate to have noticed the loss and re-tested.
         let held_ns = now_ns.saturating_sub(self.anchors_since_ns);
-        let recaged = team_closed
-            && self.controller.mode().claims_closure()
-            && held_ns > ANCHOR_MIN_HOLD_NS;
-        if self.anchors.iter().any(Option::is_some) && (recaged || held_ns > ANCHOR_TIMEOUT_NS)
-        {
+        let recaged =
+            team_closed && self.controller.mode().claims_closure() && held_ns > ANCHOR_MIN_HOLD_NS;
+        if self.anchors.iter().any(Option::is_some) && (recaged || held_ns > ANCHOR_TIMEOUT_NS) {
             self.anchors = [None; 2];
         }
         for (slot, anchor) in self.anchors.iter().enumerate() {

@@ -4,6 +4,7 @@
 
 pub mod clock;
 pub mod liveliness;
+pub mod logging;
 pub mod namespace;
 pub mod ports;
 pub mod rt_loop;

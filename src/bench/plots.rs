@@ -6,19 +6,7 @@ use std::path::{Path, PathBuf};
 use plotters::prelude::*;
 
 use super::BenchReport;
-
-const PALETTE: [RGBColor; 10] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(127, 127, 127),
-    RGBColor(188, 189, 34),
-    RGBColor(23, 190, 207),
-];
+use crate::plots::PALETTE;
 
 pub fn write_all(report: &BenchReport, out: &Path) -> anyhow::Result<Vec<PathBuf>> {
     let mut written = Vec::new();

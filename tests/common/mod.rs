@@ -115,3 +115,61 @@ pub fn assert_clean(report: &serde_json::Value) {
     let root = Path::new("/tmp/caging-iox2").join(run_id);
     assert!(!root.exists(), "{} left behind", root.display());
 }
+
+/// A launcher whose stderr lines arrive on a channel, read on a thread so that a hung launcher
+/// cannot block the test.
+pub struct Watched {
+    pub child: Child,
+    pub lines: std::sync::mpsc::Receiver<String>,
+    reader: std::thread::JoinHandle<()>,
+}
+
+impl Watched {
+    pub fn spawn(args: &[&str]) -> Self {
+        let mut child = caging()
+            .args(args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start caging");
+        let stderr = child.stderr.take().expect("piped stderr");
+        let (tx, lines) = std::sync::mpsc::channel();
+        let reader = std::thread::spawn(move || {
+            use std::io::BufRead;
+            for line in std::io::BufReader::new(stderr)
+                .lines()
+                .map_while(Result::ok)
+            {
+                let _ = tx.send(line);
+            }
+        });
+        Self {
+            child,
+            lines,
+            reader,
+        }
+    }
+
+    /// Waits for a line containing `needle`; returns it (the lines before it are passed to
+    /// `seen`).
+    pub fn wait_for(&self, needle: &str, limit: Duration, mut seen: impl FnMut(&str)) -> String {
+        let deadline = Instant::now() + limit;
+        loop {
+            let line = self
+                .lines
+                .recv_timeout(deadline.saturating_duration_since(Instant::now()))
+                .unwrap_or_else(|_| panic!("no line containing {needle:?} within {limit:?}"));
+            if line.contains(needle) {
+                return line;
+            }
+            seen(&line);
+        }
+    }
+
+    /// Waits (with a watchdog) for the launcher to exit and for its stderr to close.
+    pub fn finish(self, limit: Duration) -> std::process::Output {
+        let output = wait_with_watchdog(self.child, limit);
+        self.reader.join().expect("stderr reader");
+        output
+    }
+}
