@@ -37,7 +37,8 @@ fn closed(points: &[DVec2]) -> Vec<(f64, f64)> {
 }
 
 /// Paths of the object and robots; at three snapshots (start, first closure, end) the object,
-/// each robot's footprint and its C-obstacle A ⊕ (−O_θ) at the true orientation.
+/// each robot's footprint, its C-obstacle A ⊕ (−O_θ) at the true orientation, and the closure
+/// region (green: where the object's reference point is trapped).
 pub fn trajectory_svg(
     path: &Path,
     resolved: &ResolvedScenario,
@@ -124,6 +125,21 @@ pub fn trajectory_svg(
                 colour(i).mix(0.8).filled(),
             )))?;
         }
+        let footprints: Vec<Vec<DVec2>> = row
+            .robots
+            .iter()
+            .map(|r| {
+                let rot = DVec2::from_angle(r.pose[2]);
+                let centre = DVec2::new(r.pose[0], r.pose[1]);
+                outline.iter().map(|v| centre + rot.rotate(*v)).collect()
+            })
+            .collect();
+        for hole in caging_core::truth::closure_region(object, row.object[2], &footprints) {
+            chart.draw_series(std::iter::once(Polygon::new(
+                closed(&hole),
+                GREEN.mix(0.35).filled(),
+            )))?;
+        }
         let body = object.transformed(DVec2::new(row.object[0], row.object[1]), row.object[2]);
         chart.draw_series(std::iter::once(Polygon::new(
             closed(&body),
@@ -170,67 +186,83 @@ pub fn trajectory_svg(
     Ok(())
 }
 
-/// Each agent's compute time and wake-up lateness (p50, p99, max) against its budget.
+/// Each agent's histograms of compute time and wake-up lateness (cycles per doubling bucket,
+/// log-log) against its budget; agents that died before writing theirs show p50/p99/max marks.
 pub fn loops_svg(path: &Path, agents: &[AgentEntry]) -> anyhow::Result<()> {
     if agents.is_empty() {
         anyhow::bail!("no agents to draw");
     }
-    let root = SVGBackend::new(path, (1000, 500)).into_drawing_area();
+    let root = SVGBackend::new(path, (1100, 500)).into_drawing_area();
     root.fill(&WHITE)?;
     let panels = root.split_evenly((1, 2));
-    for (panel, (title, pick)) in panels.iter().zip([
-        ("compute time per cycle (µs)", 0usize),
-        ("wake-up lateness (µs)", 1usize),
+    for (panel, (title, compute)) in panels.iter().zip([
+        ("compute time per cycle", true),
+        ("wake-up lateness", false),
     ]) {
-        let values = |a: &AgentEntry| {
-            if pick == 0 {
-                a.compute_us
+        let buckets = |a: &AgentEntry| {
+            if compute {
+                a.histograms.compute.clone()
             } else {
-                a.wake_late_us
+                a.histograms.wake_late.clone()
             }
         };
-        let top = agents
+        let budget_max = agents.iter().map(|a| a.budget_ms * 1e3).fold(1.0, f64::max);
+        let x_max = agents
             .iter()
-            .map(|a| values(a).max.max(a.budget_ms * 1e3))
-            .fold(1.0, f64::max)
-            * 1.1;
+            .flat_map(|a| {
+                buckets(a)
+                    .into_iter()
+                    .filter(|b| b.count > 0)
+                    .map(|b| b.upper_us)
+            })
+            .fold(budget_max, f64::max)
+            * 2.0;
+        let y_max = agents
+            .iter()
+            .flat_map(|a| buckets(a).into_iter().map(|b| b.count))
+            .max()
+            .unwrap_or(1)
+            .max(1) as f64
+            * 2.0;
         let mut chart = ChartBuilder::on(panel)
-            .caption(title, ("sans-serif", 18))
+            .caption(format!("{title} (µs)"), ("sans-serif", 18))
             .margin(10)
             .x_label_area_size(35)
-            .y_label_area_size(60)
-            .build_cartesian_2d(0.0..agents.len() as f64, (1.0..top).log_scale())?;
+            .y_label_area_size(55)
+            .build_cartesian_2d((0.5..x_max).log_scale(), (0.8..y_max).log_scale())?;
         chart
             .configure_mesh()
-            .x_labels(agents.len().min(16))
-            .x_label_formatter(&|x| format!("r{}", x.floor() as usize))
-            .y_desc("µs (log)")
+            .x_desc("µs (doubling buckets)")
+            .y_desc("cycles")
             .draw()?;
         for (i, a) in agents.iter().enumerate() {
-            let v = values(a);
-            let x = i as f64;
-            for (k, (value, style)) in [
-                (v.p50, colour(0).filled()),
-                (v.p99, colour(1).filled()),
-                (v.max, colour(3).filled()),
-            ]
-            .into_iter()
-            .enumerate()
-            {
-                let left = x + 0.1 + 0.27 * k as f64;
-                chart.draw_series(std::iter::once(Rectangle::new(
-                    [(left, 1.0), (left + 0.25, value.max(1.0))],
-                    style,
-                )))?;
+            let points: Vec<(f64, f64)> = buckets(a)
+                .iter()
+                .filter(|b| b.count > 0)
+                .map(|b| (b.upper_us * 0.75, b.count as f64))
+                .collect();
+            let series = chart.draw_series(LineSeries::new(points, colour(i).stroke_width(2)))?;
+            if i < 12 {
+                series
+                    .label(a.name.clone())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], colour(i)));
             }
+        }
+        for a in agents {
+            let budget = a.budget_ms * 1e3;
             chart.draw_series(std::iter::once(PathElement::new(
-                vec![(x, a.budget_ms * 1e3), (x + 1.0, a.budget_ms * 1e3)],
-                BLACK.stroke_width(2),
+                vec![(budget, 0.8), (budget, y_max)],
+                BLACK.stroke_width(1),
             )))?;
         }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()?;
     }
     root.titled(
-        "loop timing: p50 (blue), p99 (orange), max (red); budget (black line)",
+        "agent loops: histograms per agent; black line = budget",
         ("sans-serif", 14),
     )?;
     root.present()?;

@@ -3,7 +3,7 @@
 use std::io::Write;
 use std::path::Path;
 
-use caging_runtime::rt_loop::Percentiles;
+use caging_runtime::rt_loop::{LoopHistograms, Percentiles};
 use serde::{Deserialize, Serialize};
 
 use crate::faults::FaultKind;
@@ -50,6 +50,9 @@ pub struct AgentEntry {
     /// and only its last heartbeat is known (then p50/p99 are absent: 0).
     pub source: String,
     pub final_mode: String,
+    /// Compute and wake-lateness histograms (doubling buckets), when the agent wrote them.
+    #[serde(default)]
+    pub histograms: LoopHistograms,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, Default)]

@@ -692,6 +692,8 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
                 entry.rejected_samples = v["rejected_estimates"].as_u64().unwrap_or(0)
                     + v["rejected_statuses"].as_u64().unwrap_or(0);
                 entry.source = "stats_file".to_string();
+                entry.histograms =
+                    serde_json::from_value(v["histograms"].clone()).unwrap_or_default();
             } else if let Some(s) = last {
                 entry.cycles = s.loop_stats.cycles;
                 entry.overruns = s.loop_stats.overruns;

@@ -71,6 +71,29 @@ pub fn object_caged_footprints(
     })
 }
 
+/// The closure region (the paper's C_cls, Fig. 3) at orientation `theta`: the bounded
+/// components of the free translation space, i.e. the holes of the union of the robots'
+/// C-obstacles, as rings of world-frame points. Empty when the robots enclose nothing.
+pub fn closure_region(
+    object: &ConvexPolygon,
+    theta: f64,
+    footprints: &[Vec<DVec2>],
+) -> Vec<Vec<DVec2>> {
+    let Some((first, rest)) = footprints.split_first() else {
+        return Vec::new();
+    };
+    let mut union = MultiPolygon::new(vec![c_obstacle(object, theta, first)]);
+    for f in rest {
+        union = union.union(&MultiPolygon::new(vec![c_obstacle(object, theta, f)]));
+    }
+    union
+        .0
+        .iter()
+        .flat_map(|p| p.interiors().iter())
+        .map(|ring| ring.points().map(|q| DVec2::new(q.x(), q.y())).collect())
+        .collect()
+}
+
 /// `object_caged_footprints` for robots given as (shape, pose).
 pub fn object_caged(
     object: &ConvexPolygon,

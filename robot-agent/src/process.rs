@@ -12,7 +12,7 @@ use std::time::Duration;
 
 use caging_runtime::clock::monotonic_ns;
 use caging_runtime::liveliness;
-use caging_runtime::rt_loop::{CycleRecord, LoopSummary};
+use caging_runtime::rt_loop::{CycleRecord, LoopHistograms, LoopSummary};
 use caging_runtime::{
     AgentStatus, Control, Estimate, Limits, OverrunAction, Publisher, ResolvedScenario, RtLoop,
     RunNamespace, Subscriber, Topic, create_node, shutdown,
@@ -38,6 +38,7 @@ pub enum Exit {
 pub struct AgentReport {
     pub name: String,
     pub loop_summary: LoopSummary,
+    pub histograms: LoopHistograms,
     pub rejected_estimates: u64,
     pub rejected_statuses: u64,
     pub gaps_noticed: u64,
@@ -168,6 +169,7 @@ pub fn run(
     // Off the loop from here on.
     shutdown::request_termination();
     let summary = rt.summary();
+    let histograms = rt.histograms();
     drop(rt); // closes the telemetry channel
     let telemetry_overruns = telemetry.join().unwrap_or(0);
     let _ = scanner.join();
@@ -183,6 +185,7 @@ pub fn run(
         let report = AgentReport {
             name,
             loop_summary: summary,
+            histograms,
             rejected_estimates: estimates.rejected(),
             rejected_statuses: statuses.rejected(),
             gaps_noticed: agent.gaps_noticed(),

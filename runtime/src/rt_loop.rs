@@ -149,6 +149,34 @@ pub struct LoopSummary {
     pub wake_late_us: Percentiles,
 }
 
+/// One bucket of a loop-time histogram: the count of cycles whose time was at most `upper_us`
+/// (and above the previous bucket's bound).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Bucket {
+    pub upper_us: f64,
+    pub count: u64,
+}
+
+/// Loop-time histograms in doubling buckets from 1 µs, for plots.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct LoopHistograms {
+    pub compute: Vec<Bucket>,
+    pub wake_late: Vec<Bucket>,
+}
+
+fn doubling_buckets(h: &Histogram<u64>) -> Vec<Bucket> {
+    if h.is_empty() {
+        return Vec::new();
+    }
+    h.iter_log(1_000, 2.0)
+        .map(|v| Bucket {
+            // value_iterated_to() is the last value inside the bucket: one below its bound.
+            upper_us: (v.value_iterated_to() + 1) as f64 / 1e3,
+            count: v.count_since_last_iteration(),
+        })
+        .collect()
+}
+
 /// Largest value the histograms track (10 s); anything above saturates.
 const HISTOGRAM_MAX_NS: u64 = 10_000_000_000;
 
@@ -302,6 +330,14 @@ impl<C: Clock> RtLoop<C> {
         self.telemetry_dropped
     }
 
+    /// The histograms in doubling buckets. Allocates: call it off the hot path.
+    pub fn histograms(&self) -> LoopHistograms {
+        LoopHistograms {
+            compute: doubling_buckets(&self.compute),
+            wake_late: doubling_buckets(&self.wake_late),
+        }
+    }
+
     /// Percentiles from the histograms. Walks every bucket: call it off the hot path.
     pub fn summary(&self) -> LoopSummary {
         LoopSummary {
@@ -421,6 +457,14 @@ mod tests {
         assert_eq!(summary.cycles, 10_000);
         assert_eq!(summary.overruns, 0);
         assert!((summary.compute_us.p50 - 100.0).abs() < 1.0);
+        let histograms = rt.histograms();
+        assert_eq!(
+            histograms.compute.iter().map(|b| b.count).sum::<u64>(),
+            10_000
+        );
+        // Every compute time was 100 µs: all in the (64, 128] µs bucket.
+        let full = histograms.compute.iter().find(|b| b.count > 0).unwrap();
+        assert_eq!((full.upper_us, full.count), (128.0, 10_000));
     }
 
     #[test]
