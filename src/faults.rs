@@ -141,8 +141,8 @@ pub fn parse_timed(
     })
 }
 
-/// `SEED[:K]`: K (default 1) agents killed at seeded random times in the first half of the
-/// run's time limit (after 3 s, so the cage can form first), never leaving fewer than 3 alive.
+/// `SEED[:K]`: K (default 1) agents killed at seeded random times between 3 s and 15 s (or
+/// half the time limit, if shorter), never leaving fewer than 3 alive.
 pub fn parse_chaos(
     value: &str,
     robots: usize,
@@ -180,7 +180,10 @@ pub fn parse_chaos(
     };
     let mut victims: Vec<usize> = (0..robots).collect();
     let mut faults = Vec::new();
-    let window = (time_limit_s * 0.5 - 3.0).max(1.0);
+    // Kills land while the team is carrying the object: after the cage can have formed (3 s)
+    // and before a typical transport ends (the shipped scenarios reach their goals in about
+    // 17-22 s), so that every kill is a fault the team must survive, not one after the goal.
+    let window = (time_limit_s * 0.5 - 3.0).clamp(1.0, 12.0);
     for _ in 0..count {
         let pick = (next() % victims.len() as u64) as usize;
         let victim = victims.swap_remove(pick);

@@ -63,7 +63,8 @@ struct RunArgs {
     /// Make robot i's estimates carry NaN/absurd values from T for D seconds: robot-<i>@T:D.
     #[arg(long, value_name = "robot-<i>@T:D")]
     corrupt: Vec<String>,
-    /// Kill K (default 1) random agents at seeded random times, never below 3 alive: SEED[:K].
+    /// Kill K (default 1) random agents at seeded random times between 3 and 15 s, never below 3
+    /// alive: SEED[:K].
     #[arg(long, value_name = "SEED[:K]")]
     chaos: Option<String>,
     /// Print only the final summary.

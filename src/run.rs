@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use caging_core::{ConvexPolygon, Mode, Pose};
+use caging_core::{Mode, Pose};
 use caging_runtime::clock::monotonic_ns;
 use caging_runtime::rt_loop::Percentiles;
 use caging_runtime::scenario::DeadRobotPolicy;
@@ -457,11 +457,13 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
                     closure.violation_times_s.push(t);
                 }
             }
+            // With `dead_robot = "remove"` a killed robot's body leaves the cage: the object may
+            // be uncaged until the survivors re-close (the report says how far it moved).
             let excused = fault_states.iter().any(|f| {
                 f.injected_ns.is_some()
                     && !f.truth_recaged
-                    && (scenario.world.dead_robot == DeadRobotPolicy::Remove
-                        || f.spec.kind == FaultKind::Stall)
+                    && f.spec.kind == FaultKind::Kill
+                    && scenario.world.dead_robot == DeadRobotPolicy::Remove
             });
             if closure.first_established_s.is_some() && time_to_goal.is_none() {
                 ticks_since_first += 1;
@@ -620,8 +622,6 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
                         }
                     })
                     .collect();
-                let caged = trace.last().is_some_and(|_| caged_ticks > 0);
-                let _ = caged;
                 eprintln!(
                     "caging: t={:5.1}s  goal {:.2} m  closure claimed {:>3.0}% true {:>3.0}%  {}",
                     w.sim_time_ns as f64 / 1e9,
@@ -833,9 +833,4 @@ fn print_summary(report: &Report, out: &Path) {
         out.join("trajectory.svg").display(),
         out.join("loops.svg").display()
     );
-}
-
-/// The object polygon, for plots.
-pub fn object_outline(object: &ConvexPolygon, pose: [f64; 3]) -> Vec<DVec2> {
-    object.transformed(DVec2::new(pose[0], pose[1]), pose[2])
 }
