@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use caging_core::{Mode, Pose};
 use caging_runtime::clock::monotonic_ns;
-use caging_runtime::rt_loop::Percentiles;
+use caging_runtime::rt_loop::{Percentiles, percentiles_us};
 use caging_runtime::scenario::DeadRobotPolicy;
 use caging_runtime::{
     AgentStatus, Control, Limits, ResolvedScenario, RunNamespace, Subscriber, Topic, WorldState,
@@ -131,17 +131,6 @@ struct FaultState {
 
 fn robot_index(name: &str) -> Option<usize> {
     name.strip_prefix("robot-").and_then(|i| i.parse().ok())
-}
-
-fn percentiles_us(h: &hdrhistogram::Histogram<u64>) -> Percentiles {
-    if h.is_empty() {
-        return Percentiles::default();
-    }
-    Percentiles {
-        p50: h.value_at_quantile(0.5) as f64 / 1e3,
-        p99: h.value_at_quantile(0.99) as f64 / 1e3,
-        max: h.max() as f64 / 1e3,
-    }
 }
 
 /// Penetration the physics engine allows at a contact (world-sim measured < 1 mm when robots

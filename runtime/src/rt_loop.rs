@@ -351,7 +351,8 @@ impl<C: Clock> RtLoop<C> {
     }
 }
 
-fn percentiles_us(h: &Histogram<u64>) -> Percentiles {
+/// p50, p99 and max of a nanosecond histogram, in µs (every loop and latency report uses it).
+pub fn percentiles_us(h: &Histogram<u64>) -> Percentiles {
     if h.is_empty() {
         return Percentiles::default();
     }
