@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use caging::faults::{FaultKind, parse_chaos, parse_kill, parse_timed};
-use caging::run::{RunOptions, default_out_dir, run};
+use caging::run::{RunMode, RunOptions, default_out_dir, run};
 use caging_runtime::{ResolvedScenario, Scenario, shutdown};
 use clap::{Parser, Subcommand};
 
@@ -70,6 +70,15 @@ struct RunArgs {
     /// Print only the final summary.
     #[arg(long)]
     quiet: bool,
+    /// realtime: every process on the wall clock. lockstep: deterministic (same scenario and
+    /// seed, bit-identical trace.csv) and as fast as the CPU allows; times are simulated.
+    #[arg(long, value_enum, default_value_t = RunMode::Realtime)]
+    mode: RunMode,
+    /// Lockstep: wall-clock milliseconds world-sim waits for a due agent before counting it
+    /// lost.
+    #[arg(long, value_name = "MS", default_value_t = 1000,
+          value_parser = clap::value_parser!(u64).range(1..=600_000))]
+    step_deadline_ms: u64,
 }
 
 const USAGE_ERROR: u8 = 2;
@@ -140,6 +149,12 @@ fn main() -> ExitCode {
                     return ExitCode::from(USAGE_ERROR);
                 }
             };
+            if args.mode == RunMode::Lockstep
+                && let Err(e) = caging_runtime::lockstep::agent_period_ticks(&resolved)
+            {
+                eprintln!("caging run --mode lockstep: {e}");
+                return ExitCode::from(USAGE_ERROR);
+            }
             let n = resolved.robot_count();
             let mut faults = Vec::new();
             let parsed = args
@@ -190,6 +205,8 @@ fn main() -> ExitCode {
                 out,
                 faults,
                 quiet: args.quiet,
+                mode: args.mode,
+                step_deadline_ms: args.step_deadline_ms,
             }) {
                 Ok(code) => ExitCode::from(code as u8),
                 Err(e) => {

@@ -94,6 +94,8 @@ pub struct Report {
     pub exit_code: i32,
     pub reason: String,
     pub run_id: String,
+    #[serde(default)]
+    pub mode: crate::run::RunMode,
     pub wall_time_s: f64,
     pub sim_time_s: f64,
     pub time_to_goal_s: Option<f64>,

@@ -8,11 +8,12 @@ use std::time::{Duration, Instant};
 
 use caging_core::{Mode, Pose};
 use caging_runtime::clock::monotonic_ns;
+use caging_runtime::lockstep::{self, Wake, Waker};
 use caging_runtime::rt_loop::{Percentiles, percentiles_us};
 use caging_runtime::scenario::DeadRobotPolicy;
 use caging_runtime::{
-    AgentStatus, Control, Limits, ResolvedScenario, RunNamespace, Subscriber, Topic, WorldState,
-    create_node, liveliness, shutdown,
+    AgentStatus, Control, IpcNode, Limits, Publisher, ResolvedScenario, RunNamespace, Stage,
+    StepAck, Subscriber, Topic, WorldState, create_node, liveliness, shutdown,
 };
 use glam::DVec2;
 
@@ -30,12 +31,86 @@ const TRACE_HZ: f64 = 100.0;
 const CLOSURE_LOST_AFTER_S: f64 = 5.0;
 /// How long to watch the agents reach SafeStop after world-sim or vision-stub died.
 const SAFE_STOP_WATCH: Duration = Duration::from_millis(1000);
+/// Lockstep is given this many times the scenario's time limit in wall time (plus 30 s).
+const LOCKSTEP_WALL_FACTOR: f64 = 4.0;
 
 pub struct RunOptions {
     pub resolved: ResolvedScenario,
     pub out: PathBuf,
     pub faults: Vec<FaultSpec>,
     pub quiet: bool,
+    pub mode: RunMode,
+    /// Lockstep: wall-clock wait for a due agent's answer before world-sim counts it lost.
+    pub step_deadline_ms: u64,
+}
+
+/// How the group keeps time (DESIGN.md section 3).
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    clap::ValueEnum,
+    serde::Serialize,
+    serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum RunMode {
+    /// Every process on the monotonic clock at its own rate.
+    #[default]
+    Realtime,
+    /// Deterministic: each tick waits for every answer, and runs as fast as the CPU allows.
+    Lockstep,
+}
+
+/// The launcher's lockstep ports: world-sim stops at the gate of every monitor tick until
+/// the launcher has read it (and injected what is due), so the trace sees every such tick and
+/// a fault lands on the same tick in every run.
+struct GateSync {
+    gates: Subscriber<StepAck>,
+    acks: Publisher<StepAck>,
+    wake: Wake,
+    wake_world: Waker,
+    opened: bool,
+    last_ready: Instant,
+}
+
+impl GateSync {
+    fn open(node: &IpcNode, namespace: &RunNamespace, limits: Limits) -> anyhow::Result<Self> {
+        Ok(Self {
+            gates: Subscriber::create(node, namespace, Topic::Lockstep(Stage::World), limits)?,
+            acks: Publisher::create(node, namespace, Topic::Lockstep(Stage::Launcher))?,
+            wake: Wake::create(node, namespace, "launcher")?,
+            wake_world: Waker::open(node, namespace, "world")?,
+            opened: false,
+            last_ready: Instant::now() - lockstep::READY_REPEAT,
+        })
+    }
+
+    /// Waits a little for world-sim to reach a gate; says READY until the first one.
+    fn next_gate(&mut self) -> anyhow::Result<Option<u64>> {
+        if !self.opened && self.last_ready.elapsed() >= lockstep::READY_REPEAT {
+            self.acks
+                .publish(&StepAck::new(StepAck::READY, StepAck::LAUNCHER))?;
+            self.last_ready = Instant::now();
+        }
+        let mut gate = None;
+        self.gates.for_each(|g| gate = Some(g.tick))?;
+        if gate.is_none() {
+            self.wake.wait(Duration::from_millis(2))?;
+            self.gates.for_each(|g| gate = Some(g.tick))?;
+        }
+        self.opened |= gate.is_some();
+        Ok(gate)
+    }
+
+    fn release(&self, tick: u64) -> anyhow::Result<()> {
+        self.acks.publish(&StepAck::new(tick, StepAck::LAUNCHER))?;
+        self.wake_world.wake();
+        Ok(())
+    }
 }
 
 /// The default run folder: `runs/<UTC timestamp>-<scenario name>`.
@@ -179,7 +254,13 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
         out,
         faults,
         quiet,
+        mode,
+        step_deadline_ms,
     } = options;
+    let lockstep_mode = mode == RunMode::Lockstep;
+    if lockstep_mode {
+        lockstep::agent_period_ticks(&resolved)?;
+    }
     let n = resolved.robot_count();
     let scenario = &resolved.scenario;
 
@@ -204,6 +285,12 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
     let mut control_subs = (0..n)
         .map(|i| Subscriber::<Control>::create(&node, &namespace, Topic::Control(i as u32), limits))
         .collect::<Result<Vec<_>, _>>()?;
+    let mut gate_sync = if lockstep_mode {
+        Some(GateSync::open(&node, &namespace, limits)?)
+    } else {
+        None
+    };
+    let monitor_every = ((scenario.world.rate_hz / TRACE_HZ).round() as u64).max(1);
 
     let log_file =
         |name: &str| std::fs::File::create(out.join("logs").join(format!("{name}.log"))).ok();
@@ -215,10 +302,20 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
             .arg(&scenario_path)
             .arg("--run-id")
             .arg(&run_id);
+        if lockstep_mode {
+            c.arg("--lockstep");
+        }
         c
     };
     let mut world_cmd = common("world-sim");
     world_cmd.arg("--stats-out").arg(out.join("world-sim.json"));
+    if lockstep_mode {
+        world_cmd
+            .arg("--step-deadline-ms")
+            .arg(step_deadline_ms.to_string())
+            .arg("--gate-every")
+            .arg(monitor_every.to_string());
+    }
     supervisor.spawn("world-sim", world_cmd, log_file("world-sim"))?;
     let mut vision_cmd = common("vision-stub");
     for f in faults.iter().filter(|f| f.kind == FaultKind::Corrupt) {
@@ -242,7 +339,8 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
         )?;
     }
     let start = Instant::now();
-    let start_ns = monotonic_ns();
+    // Lockstep stamps are simulated time from tick 0.
+    let start_ns = if lockstep_mode { 0 } else { monotonic_ns() };
     if !quiet {
         eprintln!(
             "caging: run {run_id} started: {} ({n} robots), writing to {}",
@@ -261,7 +359,6 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
         CONTACT_TOLERANCE_M,
     );
     let goal = resolved.goal();
-    let monitor_every = ((scenario.world.rate_hz / TRACE_HZ).round() as u64).max(1);
 
     let mut statuses: Vec<Option<AgentStatus>> = vec![None; n];
     let mut latency = hdrhistogram::Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)?;
@@ -314,13 +411,34 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
     let mut killed_by_us: Vec<String> = Vec::new();
     let mut last_progress = Instant::now();
 
+    let mut reaped_by_faults: Vec<(String, std::process::ExitStatus)> = Vec::new();
+    let mut sim_elapsed = 0.0;
     while outcome.is_none() {
-        std::thread::sleep(Duration::from_millis(2));
-        let now_ns = monotonic_ns();
-        let elapsed = start.elapsed().as_secs_f64();
+        // Realtime: look every 2 ms. Lockstep: look when world-sim waits at a gate, and only
+        // then (what arrives between gates belongs to a tick still in progress).
+        let gate = match &mut gate_sync {
+            None => {
+                std::thread::sleep(Duration::from_millis(2));
+                None
+            }
+            Some(sync) => sync.next_gate()?,
+        };
+        let look = gate_sync.is_none() || gate.is_some();
+        let (now_ns, elapsed) = match gate {
+            Some(tick) => {
+                let ns = lockstep::tick_ns(tick, scenario.world.rate_hz);
+                (ns, ns as f64 / 1e9)
+            }
+            None if lockstep_mode => (0, sim_elapsed),
+            None => (monotonic_ns(), start.elapsed().as_secs_f64()),
+        };
+        sim_elapsed = elapsed;
 
         // Faults due now.
         while let Some(&(at, k, signal)) = pending.front() {
+            if !look {
+                break;
+            }
             if at > elapsed {
                 break;
             }
@@ -333,6 +451,12 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
                 }
                 if signal == libc::SIGKILL {
                     killed_by_us.push(target.clone());
+                    // Lockstep: the victim is gone before the tick goes on, in every run.
+                    if lockstep_mode
+                        && let Some(status) = supervisor.wait_exit(&target, Duration::from_secs(2))
+                    {
+                        reaped_by_faults.push((target.clone(), status));
+                    }
                 }
             }
             if signal == libc::SIGCONT {
@@ -372,47 +496,50 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
 
         // Truth.
         let mut worlds: Vec<WorldState> = Vec::new();
-        world_sub.for_each(|w| {
-            if w.tick % monitor_every == 0 {
-                worlds.push(*w);
-            }
-            latest_world = Some(*w);
-        })?;
-        // Statuses and controls.
-        status_sub.for_each(|s| {
-            let i = s.robot_id as usize;
-            if statuses[i].is_none_or(|old| old.stamp_ns <= s.stamp_ns) {
-                statuses[i] = Some(*s);
-            }
-            for f in fault_states.iter_mut() {
-                let Some(injected) = f.injected_ns else {
-                    continue;
-                };
-                if s.stamp_ns < injected {
-                    continue;
+        if look {
+            world_sub.for_each(|w| {
+                if w.tick % monitor_every == 0 {
+                    worlds.push(*w);
                 }
-                for (o, observer) in f.observers.iter().enumerate() {
-                    if *observer != i || f.detected_ns[o].is_some() {
+                latest_world = Some(*w);
+            })?;
+            // Statuses and controls.
+            status_sub.for_each(|s| {
+                let i = s.robot_id as usize;
+                if statuses[i].is_none_or(|old| old.stamp_ns <= s.stamp_ns) {
+                    statuses[i] = Some(*s);
+                }
+                for f in fault_states.iter_mut() {
+                    let Some(injected) = f.injected_ns else {
+                        continue;
+                    };
+                    if s.stamp_ns < injected {
                         continue;
                     }
-                    let shown = match (f.spec.kind, robot_index(&f.spec.target)) {
-                        (FaultKind::Corrupt, _) => s.inputs_valid == 0,
-                        (_, Some(victim)) => s.alive_view[victim] == 0,
-                        (_, None) => s.mode == Mode::SafeStop as u8,
-                    };
-                    if shown {
-                        f.detected_ns[o] = Some(s.stamp_ns);
+                    for (o, observer) in f.observers.iter().enumerate() {
+                        if *observer != i || f.detected_ns[o].is_some() {
+                            continue;
+                        }
+                        let shown = match (f.spec.kind, robot_index(&f.spec.target)) {
+                            (FaultKind::Corrupt, _) => s.inputs_valid == 0,
+                            (_, Some(victim)) => s.alive_view[victim] == 0,
+                            (_, None) => s.mode == Mode::SafeStop as u8,
+                        };
+                        if shown {
+                            f.detected_ns[o] = Some(s.stamp_ns);
+                        }
                     }
                 }
-            }
-        })?;
-        for sub in &mut control_subs {
-            sub.for_each(|c| {
-                // A SafeStop command answers no fresh estimate: its age is not pipeline latency.
-                if c.truth_stamp_ns != 0 && c.mode != Mode::SafeStop as u8 {
-                    latency.saturating_record(now_ns.saturating_sub(c.truth_stamp_ns).max(1));
-                }
             })?;
+            for sub in &mut control_subs {
+                sub.for_each(|c| {
+                    // A SafeStop command answers no fresh estimate: its age is not pipeline latency.
+                    // Lockstep stamps are simulated time: no latency to measure.
+                    if !lockstep_mode && c.truth_stamp_ns != 0 && c.mode != Mode::SafeStop as u8 {
+                        latency.saturating_record(now_ns.saturating_sub(c.truth_stamp_ns).max(1));
+                    }
+                })?;
+            }
         }
 
         let running: Vec<bool> = (0..n)
@@ -530,8 +657,14 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
             }
         }
 
+        if let (Some(sync), Some(tick)) = (&gate_sync, gate) {
+            sync.release(tick)?;
+        }
+
         // Deaths.
-        for (name, status) in supervisor.reap_exited() {
+        let mut exited = std::mem::take(&mut reaped_by_faults);
+        exited.extend(supervisor.reap_exited());
+        for (name, status) in exited {
             let expected = killed_by_us.contains(&name);
             let _ = liveliness::clean_dead_nodes(&namespace);
             if name == "world-sim" || name == "vision-stub" {
@@ -595,6 +728,14 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
                 format!("time limit {} s reached", scenario.time_limit_s),
             ));
         }
+        // Lockstep never hangs: a group that stops answering is ended on the wall clock too.
+        let wall_limit = LOCKSTEP_WALL_FACTOR * scenario.time_limit_s + 30.0;
+        if lockstep_mode && start.elapsed().as_secs_f64() > wall_limit {
+            outcome.get_or_insert((
+                Outcome::Timeout,
+                format!("lockstep made no progress to the time limit within {wall_limit:.0} s of wall time"),
+            ));
+        }
 
         if !quiet && last_progress.elapsed() > Duration::from_secs(1) {
             last_progress = Instant::now();
@@ -629,6 +770,7 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
 
     // Stop and reap everything, then read what the children wrote.
     supervisor.stop_all(Duration::from_secs(3));
+    drop(gate_sync);
     drop(control_subs);
     drop(status_sub);
     drop(world_sub);
@@ -746,11 +888,15 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
         outcome,
         exit_code,
         reason: if outcome == Outcome::GoalReached && !closure_held {
-            format!("{reason}, but closure was not held throughout ({unexcused_uncaged} uncaged ticks, {} soundness violations)", closure.soundness_violations)
+            format!(
+                "{reason}, but closure was not held throughout ({unexcused_uncaged} uncaged ticks, {} soundness violations)",
+                closure.soundness_violations
+            )
         } else {
             reason
         },
         run_id,
+        mode,
         wall_time_s: start.elapsed().as_secs_f64(),
         sim_time_s: latest_world.map_or(0.0, |w| w.sim_time_ns as f64 / 1e9),
         time_to_goal_s: time_to_goal,
@@ -760,7 +906,11 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
         latency: LatencyStats {
             truth_to_control_us: percentiles_us(&latency),
             samples: latency.len(),
-            measured_at: "the launcher's Control subscriber, polled every 2 ms (an upper bound on what world-sim sees); SafeStop commands excluded".to_string(),
+            measured_at: if lockstep_mode {
+                "not measured: lockstep runs on simulated time".to_string()
+            } else {
+                "the launcher's Control subscriber, polled every 2 ms (an upper bound on what world-sim sees); SafeStop commands excluded".to_string()
+            },
         },
         faults: fault_records,
         processes,

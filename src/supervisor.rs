@@ -121,6 +121,24 @@ impl Supervisor {
         exited
     }
 
+    /// Waits up to `timeout` for the named child to exit and reaps it; returns its status if it
+    /// exited now (not if it had been reaped before).
+    pub fn wait_exit(&mut self, name: &str, timeout: Duration) -> Option<ExitStatus> {
+        let c = self.children.iter_mut().find(|c| c.name == name)?;
+        let deadline = Instant::now() + timeout;
+        while c.exit.is_none() && Instant::now() < deadline {
+            match c.child.try_wait() {
+                Ok(Some(status)) => {
+                    c.exit = Some(status);
+                    return Some(status);
+                }
+                Ok(None) => std::thread::sleep(Duration::from_micros(200)),
+                Err(_) => return None,
+            }
+        }
+        None
+    }
+
     /// Sends `signal` to the named child if it is still running (by its PID).
     pub fn signal(&mut self, name: &str, signal: i32) -> anyhow::Result<()> {
         let Some(c) = self.children.iter_mut().find(|c| c.name == name) else {

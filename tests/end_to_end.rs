@@ -7,12 +7,13 @@ use std::time::Duration;
 
 use common::*;
 
-/// Runs a scenario to its end and asserts the mission's promises.
-fn reaches_goal_with_closure_held(scenario_file: Option<&str>, test: &str) {
+/// Runs a scenario to its end and asserts the mission's promises. Lockstep runs hold the
+/// group lock too: a lockstep group running flat out would starve a realtime one beside it.
+fn reaches_goal_with_closure_held(scenario_file: Option<&str>, test: &str, mode: &str) {
     let _group = one_group_at_a_time();
     let out = out_dir(test);
     let out_arg = out.to_str().unwrap().to_string();
-    let mut args = vec!["run", "--quiet", "--out", &out_arg];
+    let mut args = vec!["run", "--quiet", "--mode", mode, "--out", &out_arg];
     let path;
     if let Some(name) = scenario_file {
         path = scenario(name);
@@ -43,22 +44,37 @@ fn reaches_goal_with_closure_held(scenario_file: Option<&str>, test: &str) {
     for file in ["trace.csv", "trajectory.svg", "loops.svg", "scenario.toml"] {
         assert!(out.join(file).is_file(), "{file} missing");
     }
+    assert_eq!(report["mode"], mode);
     assert_clean(&report);
 }
 
 #[test]
 fn the_default_scenario_reaches_the_goal_with_the_object_caged_throughout() {
-    reaches_goal_with_closure_held(None, "default");
+    reaches_goal_with_closure_held(None, "default", "realtime");
+}
+
+#[test]
+fn the_default_scenario_reaches_the_goal_in_lockstep_too() {
+    reaches_goal_with_closure_held(None, "default-lockstep", "lockstep");
 }
 
 #[test]
 fn the_square_scenario_reaches_the_goal() {
-    reaches_goal_with_closure_held(Some("square-4.toml"), "square");
+    reaches_goal_with_closure_held(Some("square-4.toml"), "square", "lockstep");
 }
 
 #[test]
 fn the_pentagon_scenario_reaches_the_goal() {
-    reaches_goal_with_closure_held(Some("pentagon-5.toml"), "pentagon");
+    reaches_goal_with_closure_held(Some("pentagon-5.toml"), "pentagon", "lockstep");
+}
+
+#[test]
+fn the_differential_drive_hexagon_reaches_the_goal() {
+    reaches_goal_with_closure_held(
+        Some("hexagon-8-diffdrive.toml"),
+        "hexagon-diffdrive",
+        "lockstep",
+    );
 }
 
 #[test]

@@ -22,6 +22,10 @@ pub struct Cli {
     /// Write loop statistics (JSON) here on exit.
     #[arg(long)]
     pub stats_out: Option<PathBuf>,
+    /// Deterministic lockstep: act once per due world tick that vision-stub has answered, at
+    /// that tick's simulated time (the launcher's `--mode lockstep`).
+    #[arg(long)]
+    pub lockstep: bool,
 }
 
 /// The process's whole life for parsed arguments (the binary and `caging` share it).
@@ -53,7 +57,19 @@ pub fn main(args: Cli) -> ExitCode {
         eprintln!("robot-agent: cannot install the signal handler: {e}");
         return ExitCode::FAILURE;
     }
-    match run(&resolved, &namespace, args.robot, args.stats_out) {
+    if args.lockstep
+        && let Err(e) = caging_runtime::lockstep::agent_period_ticks(&resolved)
+    {
+        eprintln!("robot-agent: {e}");
+        return ExitCode::from(2);
+    }
+    match run(
+        &resolved,
+        &namespace,
+        args.robot,
+        args.stats_out,
+        args.lockstep,
+    ) {
         Ok(Exit::Terminated) => ExitCode::SUCCESS,
         Ok(Exit::OverrunAbort) => {
             eprintln!(

@@ -8,14 +8,16 @@
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use caging_runtime::clock::monotonic_ns;
 use caging_runtime::liveliness;
+use caging_runtime::lockstep::{self, Wake, Waker};
 use caging_runtime::rt_loop::{CycleRecord, LoopHistograms, LoopSummary};
 use caging_runtime::{
-    AgentStatus, Control, Estimate, Limits, OverrunAction, Publisher, ResolvedScenario, RtLoop,
-    RunNamespace, Subscriber, Topic, create_node, shutdown,
+    AgentStatus, Control, Estimate, IpcNode, Limits, MAX_ROBOTS, OverrunAction, Publisher,
+    ResolvedScenario, RtLoop, RunNamespace, Stage, StepAck, Subscriber, Topic, create_node,
+    shutdown,
 };
 use serde::Serialize;
 
@@ -85,6 +87,7 @@ pub fn run(
     namespace: &RunNamespace,
     robot: usize,
     stats_out: Option<PathBuf>,
+    lockstep: bool,
 ) -> anyhow::Result<Exit> {
     let n = resolved.robot_count();
     let limits = Limits::for_robots(n as u32);
@@ -97,7 +100,8 @@ pub fn run(
     let mut statuses = Subscriber::<AgentStatus>::create(&node, namespace, Topic::Status, limits)?;
 
     let dead: Arc<Vec<AtomicBool>> = Arc::new((0..n).map(|_| AtomicBool::new(false)).collect());
-    let scanner = spawn_dead_node_scanner(namespace.clone(), n, dead.clone());
+    // In lockstep, world-sim alone decides who is lost (on a tick, the same in every run).
+    let scanner = (!lockstep).then(|| spawn_dead_node_scanner(namespace.clone(), n, dead.clone()));
 
     let (telemetry_tx, telemetry_rx) = crossbeam_channel::bounded::<CycleRecord>(1024);
     let telemetry_name = name.clone();
@@ -125,11 +129,87 @@ pub fn run(
         })?;
 
     let timing = resolved.agent_timing[robot];
+    let gaps_noticed;
     let mut rt =
         RtLoop::new(timing.rt_config(&resolved.scenario.agents))?.with_telemetry(telemetry_tx);
-    let mut agent = Agent::new(resolved, robot, monotonic_ns())?;
-    tracing::info!(agent = %name, period_ms = timing.period_ms, budget_ms = timing.budget_ms, "loop starting");
+    tracing::info!(agent = %name, period_ms = timing.period_ms, budget_ms = timing.budget_ms, lockstep, "loop starting");
 
+    let exit = if lockstep {
+        let mut ports = LockstepPorts::open(&node, namespace, robot, limits)?;
+        let mut agent = Agent::new(resolved, robot, 0)?;
+        let period_ticks = caging_runtime::lockstep::agent_period_ticks(resolved)?[robot];
+        let rate_hz = resolved.scenario.world.rate_hz;
+        let exit = run_lockstep(
+            &mut agent,
+            &mut rt,
+            &mut ports,
+            &mut estimates,
+            &mut statuses,
+            &controls,
+            &status_out,
+            period_ticks,
+            rate_hz,
+        )?;
+        gaps_noticed = agent.gaps_noticed();
+        exit
+    } else {
+        let mut agent = Agent::new(resolved, robot, monotonic_ns())?;
+        let exit = run_realtime(
+            &mut agent,
+            &mut rt,
+            &mut estimates,
+            &mut statuses,
+            &controls,
+            &status_out,
+            &dead,
+        )?;
+        gaps_noticed = agent.gaps_noticed();
+        exit
+    };
+
+    // Off the loop from here on.
+    shutdown::request_termination();
+    let summary = rt.summary();
+    let histograms = rt.histograms();
+    drop(rt); // closes the telemetry channel
+    let telemetry_overruns = telemetry.join().unwrap_or(0);
+    if let Some(scanner) = scanner {
+        let _ = scanner.join();
+    }
+    tracing::info!(
+        agent = %name,
+        cycles = summary.cycles,
+        overruns = summary.overruns,
+        compute_p99_us = summary.compute_us.p99,
+        wake_late_p99_us = summary.wake_late_us.p99,
+        "loop finished"
+    );
+    if let Some(path) = stats_out {
+        let report = AgentReport {
+            name,
+            loop_summary: summary,
+            histograms,
+            rejected_estimates: estimates.rejected(),
+            rejected_statuses: statuses.rejected(),
+            gaps_noticed,
+            telemetry_overruns,
+        };
+        std::fs::write(&path, serde_json::to_string_pretty(&report)?)
+            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
+    }
+    Ok(exit)
+}
+
+/// The real-time loop: wake on the period, act on the newest samples.
+fn run_realtime(
+    agent: &mut Agent,
+    rt: &mut RtLoop,
+    estimates: &mut Subscriber<Estimate>,
+    statuses: &mut Subscriber<AgentStatus>,
+    controls: &Publisher<Control>,
+    status_out: &Publisher<AgentStatus>,
+    dead: &[AtomicBool],
+) -> anyhow::Result<Exit> {
     let mut last_action = OverrunAction::None;
     let mut rejected_before = 0;
     let exit = loop {
@@ -165,34 +245,122 @@ pub fn run(
             break Exit::OverrunAbort;
         }
     };
-
-    // Off the loop from here on.
-    shutdown::request_termination();
-    let summary = rt.summary();
-    let histograms = rt.histograms();
-    drop(rt); // closes the telemetry channel
-    let telemetry_overruns = telemetry.join().unwrap_or(0);
-    let _ = scanner.join();
-    tracing::info!(
-        agent = %name,
-        cycles = summary.cycles,
-        overruns = summary.overruns,
-        compute_p99_us = summary.compute_us.p99,
-        wake_late_p99_us = summary.wake_late_us.p99,
-        "loop finished"
-    );
-    if let Some(path) = stats_out {
-        let report = AgentReport {
-            name,
-            loop_summary: summary,
-            histograms,
-            rejected_estimates: estimates.rejected(),
-            rejected_statuses: statuses.rejected(),
-            gaps_noticed: agent.gaps_noticed(),
-            telemetry_overruns,
-        };
-        std::fs::write(&path, serde_json::to_string_pretty(&report)?)
-            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
-    }
     Ok(exit)
+}
+
+/// The lockstep ports of an agent.
+struct LockstepPorts {
+    vision_acks: Subscriber<StepAck>,
+    acks: Publisher<StepAck>,
+    wake: Wake,
+    wake_world: Waker,
+    robot: u32,
+}
+
+impl LockstepPorts {
+    fn open(
+        node: &IpcNode,
+        namespace: &RunNamespace,
+        robot: usize,
+        limits: Limits,
+    ) -> anyhow::Result<Self> {
+        Ok(Self {
+            vision_acks: Subscriber::create(
+                node,
+                namespace,
+                Topic::Lockstep(Stage::Vision),
+                limits,
+            )?,
+            acks: Publisher::create(node, namespace, Topic::Lockstep(Stage::Agents))?,
+            wake: Wake::create(node, namespace, &lockstep::agent_participant(robot))?,
+            wake_world: Waker::open(node, namespace, "world")?,
+            robot: robot as u32,
+        })
+    }
+}
+
+/// The lockstep loop (see [`caging_runtime::lockstep`]): on each due tick that vision-stub
+/// has answered, act at that tick's simulated time, publish Control and Status, then the ack
+/// world-sim waits for. Teammates' statuses stamped at or after the tick are held for the next
+/// cycle: whether they arrived yet is a race, and acting on them would make runs differ.
+/// Compute time is still measured against the budget; overruns are counted, not acted on
+/// (acting would make the run depend on the machine's load).
+#[allow(clippy::too_many_arguments)] // the ports `run` built
+fn run_lockstep(
+    agent: &mut Agent,
+    rt: &mut RtLoop,
+    ports: &mut LockstepPorts,
+    estimates: &mut Subscriber<Estimate>,
+    statuses: &mut Subscriber<AgentStatus>,
+    controls: &Publisher<Control>,
+    status_out: &Publisher<AgentStatus>,
+    period_ticks: u64,
+    rate_hz: f64,
+) -> anyhow::Result<Exit> {
+    let mut held: [Option<AgentStatus>; MAX_ROBOTS] = [None; MAX_ROBOTS];
+    let mut started = false;
+    let mut last_ready = Instant::now() - lockstep::READY_REPEAT;
+    let mut last_tick: Option<u64> = None;
+    let mut rejected_before = 0;
+    while !shutdown::termination_requested() {
+        if !started && last_ready.elapsed() >= lockstep::READY_REPEAT {
+            ports
+                .acks
+                .publish(&StepAck::new(StepAck::READY, ports.robot))?;
+            last_ready = Instant::now();
+        }
+        let mut newest: Option<StepAck> = None;
+        ports.vision_acks.for_each(|a| {
+            if a.tick != StepAck::READY {
+                newest = Some(*a);
+            }
+        })?;
+        let Some(ack) = newest.filter(|a| {
+            lockstep::is_due(a.tick, period_ticks) && last_tick.is_none_or(|t| a.tick > t)
+        }) else {
+            ports.wake.wait(lockstep::POLL_SLICE)?;
+            continue;
+        };
+        started = true;
+        last_tick = Some(ack.tick);
+        rt.begin_cycle();
+        let now = lockstep::tick_ns(ack.tick, rate_hz);
+        if let Some(estimate) = estimates.latest()? {
+            agent.on_estimate(&estimate, now);
+        }
+        for slot in held.iter_mut() {
+            if let Some(s) = slot.take_if(|s| s.stamp_ns < now) {
+                agent.on_status(&s);
+            }
+        }
+        statuses.for_each(|s| {
+            if s.stamp_ns < now {
+                agent.on_status(s);
+            } else if let Some(slot) = held.get_mut(s.robot_id as usize) {
+                *slot = Some(*s);
+            }
+        })?;
+        for k in 0..MAX_ROBOTS.min(64) {
+            if ack.lost_mask & (1 << k) != 0 {
+                agent.on_teammate_dead(k);
+            }
+        }
+        let rejected_now = estimates.rejected();
+        let mut loop_stats = rt.stats();
+        loop_stats.rejected_samples = rejected_now + statuses.rejected();
+        let out = agent.cycle(
+            now,
+            0,
+            OverrunAction::None,
+            rejected_now > rejected_before,
+            loop_stats,
+        );
+        rejected_before = rejected_now;
+        controls.publish(&out.control)?;
+        status_out.publish(&out.status)?;
+        ports.acks.publish(&StepAck::new(ack.tick, ports.robot))?;
+        ports.wake_world.wake();
+        rt.end_cycle();
+    }
+    Ok(Exit::Terminated)
 }

@@ -4,6 +4,7 @@
 
 pub mod clock;
 pub mod liveliness;
+pub mod lockstep;
 pub mod logging;
 pub mod namespace;
 pub mod ports;
@@ -13,7 +14,7 @@ pub mod scenario;
 pub mod shutdown;
 pub mod validate;
 
-pub use namespace::{RunNamespace, Topic};
+pub use namespace::{RunNamespace, Stage, Topic};
 pub use ports::{IpcNode, PortError, Publisher, Subscriber, create_node};
 pub use rt_loop::{OverrunAction, OverrunPolicy, RtConfig, RtLoop};
 pub use samples::*;

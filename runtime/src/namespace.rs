@@ -32,6 +32,18 @@ pub enum Topic {
     Control(u32),
     /// Every agent's status; one service with one publisher per agent.
     Status,
+    /// Lockstep acknowledgements ([`crate::samples::StepAck`]) of one stage.
+    Lockstep(Stage),
+}
+
+/// Who acknowledges a lockstep tick, on a service of its own.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    Vision,
+    Agents,
+    /// world-sim waiting at the launcher's gate.
+    World,
+    Launcher,
 }
 
 impl Topic {
@@ -41,6 +53,7 @@ impl Topic {
             Topic::Estimate(i) => format!("caging/estimate/{i}"),
             Topic::Control(i) => format!("caging/control/{i}"),
             Topic::Status => "caging/status".to_string(),
+            Topic::Lockstep(stage) => format!("caging/lockstep/{stage:?}").to_lowercase(),
         }
     }
 }
@@ -111,7 +124,15 @@ impl RunNamespace {
     }
 
     pub fn service_name(&self, topic: Topic) -> Result<ServiceName, NamespaceError> {
-        let name = topic.service_name();
+        self.named_service(topic.service_name())
+    }
+
+    /// The event service that wakes `participant` (`world`, `vision`, `launcher`, `robot-<i>`).
+    pub fn wake_service_name(&self, participant: &str) -> Result<ServiceName, NamespaceError> {
+        self.named_service(format!("caging/wake/{participant}"))
+    }
+
+    fn named_service(&self, name: String) -> Result<ServiceName, NamespaceError> {
         ServiceName::new(&name).map_err(|_| NamespaceError::Rejected {
             what: "service name",
             value: name,

@@ -7,8 +7,8 @@ use iceoryx2::port::publisher::Publisher as IoxPublisher;
 use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
 use iceoryx2::prelude::{NodeBuilder, NodeName, SignalHandlingMode, ZeroCopySend, ipc};
 
-use crate::namespace::{NamespaceError, RunNamespace, Topic};
-use crate::samples::{AgentStatus, Control, Estimate, MAX_ROBOTS, WorldState};
+use crate::namespace::{NamespaceError, RunNamespace, Stage, Topic};
+use crate::samples::{AgentStatus, Control, Estimate, MAX_ROBOTS, StepAck, WorldState};
 use crate::validate::{Limits, Rejection, Validate};
 
 pub type IpcNode = Node<ipc::Service>;
@@ -28,6 +28,8 @@ pub enum PortError {
         service: String,
         reason: String,
     },
+    #[error("waiting on {service:?} failed: {reason}")]
+    Wait { service: String, reason: String },
     #[error("send failed: {0}")]
     Send(#[from] iceoryx2::port::SendError),
     #[error("loan failed: {0}")]
@@ -67,6 +69,20 @@ fn qos(topic: Topic) -> Qos {
             max_nodes: MAX_ROBOTS + 8,
             buffer: 4,
         },
+        // Lockstep: nothing may be dropped. The agents' service carries one ack per agent per
+        // tick (plus their startup READYs); the others one per tick.
+        Topic::Lockstep(Stage::Agents) => Qos {
+            max_publishers: MAX_ROBOTS,
+            max_subscribers: 4,
+            max_nodes: MAX_ROBOTS + 8,
+            buffer: 2 * MAX_ROBOTS,
+        },
+        Topic::Lockstep(_) => Qos {
+            max_publishers: 2,
+            max_subscribers: MAX_ROBOTS + 4,
+            max_nodes: MAX_ROBOTS + 8,
+            buffer: 16,
+        },
     }
 }
 
@@ -76,6 +92,7 @@ impl Sample for WorldState {}
 impl Sample for Estimate {}
 impl Sample for Control {}
 impl Sample for AgentStatus {}
+impl Sample for StepAck {}
 
 /// Creates this process's node in the run's namespace. Node names (`world-sim`, `robot-3`, ...)
 /// are how dead-node scans tell who died.

@@ -265,6 +265,20 @@ impl<C: Clock> RtLoop<C> {
         }
     }
 
+    /// Begins a cycle now, without sleeping: for loops paced by their inputs (lockstep) rather
+    /// than by the clock. Wake lateness is zero; [`RtLoop::end_cycle`] still measures compute
+    /// against the budget, and counts a missed deadline when compute outlasts the period.
+    pub fn begin_cycle(&mut self) -> Cycle {
+        self.wake_ns = self.clock.now_ns();
+        self.wake_late_ns = 0;
+        self.next_deadline_ns = self.wake_ns;
+        Cycle {
+            index: self.cycle,
+            deadline_ns: self.wake_ns,
+            wake_late_ns: 0,
+        }
+    }
+
     /// Ends the cycle begun by the last wake-up: records compute time, counts an overrun when
     /// compute exceeded the budget or the wake-up was later than the slack, and schedules the
     /// next deadline on the absolute grid (skipping deadlines already missed, counted).
@@ -432,6 +446,31 @@ mod tests {
 
     fn ms(v: u64) -> Duration {
         Duration::from_millis(v)
+    }
+
+    #[test]
+    fn input_paced_cycles_measure_compute_against_the_budget() {
+        let clock = MockClock {
+            now: Cell::new(5_000),
+            lateness: Cell::new(0),
+        };
+        let mut rt =
+            RtLoop::with_clock(RtConfig::new(ms(5), Duration::from_micros(500)), &clock).unwrap();
+        let cycle = rt.begin_cycle();
+        assert_eq!((cycle.index, cycle.wake_late_ns), (0, 0));
+        clock.now.set(clock.now.get() + 100_000);
+        assert_eq!(rt.end_cycle(), OverrunAction::None);
+        // Much later (the inputs took their time): no lateness, but 600 µs of compute overruns.
+        clock.now.set(clock.now.get() + 1_000_000_000);
+        rt.begin_cycle();
+        clock.now.set(clock.now.get() + 600_000);
+        assert_eq!(rt.end_cycle(), OverrunAction::Warn);
+        let stats = rt.stats();
+        assert_eq!(
+            (stats.cycles, stats.overruns, stats.wake_late_ns_max),
+            (2, 1, 0)
+        );
+        assert_eq!(rt.missed_deadlines(), 0);
     }
 
     #[test]

@@ -311,6 +311,39 @@ impl AgentStatus {
     };
 }
 
+/// One step of the deterministic lockstep protocol is done (DESIGN.md section 3): vision-stub
+/// has answered world tick `tick`, an agent has published its Control for it, world-sim has
+/// reached the launcher's gate for it, or the launcher has finished monitoring it.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[type_name("caging::StepAck")]
+pub struct StepAck {
+    pub tick: u64,
+    /// Bit i: world-sim counts robot i lost (set in vision-stub's acks, from WorldState).
+    pub lost_mask: u64,
+    /// Robot index for agents; [`StepAck::VISION`], [`StepAck::WORLD`] or
+    /// [`StepAck::LAUNCHER`] otherwise.
+    pub source: u32,
+    pub _reserved: [u8; 4],
+}
+
+impl StepAck {
+    pub const VISION: u32 = u32::MAX;
+    pub const WORLD: u32 = u32::MAX - 1;
+    pub const LAUNCHER: u32 = u32::MAX - 2;
+    /// `tick` of a participant that is up and waiting for the first tick.
+    pub const READY: u64 = u64::MAX;
+
+    pub const fn new(tick: u64, source: u32) -> Self {
+        Self {
+            tick,
+            lost_mask: 0,
+            source,
+            _reserved: [0; 4],
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -331,6 +364,7 @@ mod tests {
         );
         assert_eq!(size_of::<Control>(), 5 * 8 + 8 + 24);
         assert_eq!(size_of::<LoopStats>(), 7 * 8);
+        assert_eq!(size_of::<StepAck>(), 24);
         assert_eq!(
             size_of::<AgentStatus>(),
             4 * 8 + 8 + 8 + 3 * 8 + 56 + MAX_ROBOTS

@@ -4,7 +4,7 @@
 //! magnitudes to its caller; it counts it instead (see [`crate::ports::Subscriber`]).
 
 use crate::samples::{
-    AgentStatus, Control, DriveKind, Estimate, MAX_ROBOTS, Pose2, Twist2, WorldState,
+    AgentStatus, Control, DriveKind, Estimate, MAX_ROBOTS, Pose2, StepAck, Twist2, WorldState,
 };
 
 /// Bounds a plausible sample stays within. Magnitudes beyond them are physically absurd for a
@@ -178,6 +178,15 @@ impl Validate for Control {
                 value: self.command.vy,
                 limit: 0.0,
             });
+        }
+        Ok(())
+    }
+}
+
+impl Validate for StepAck {
+    fn validate(&self, limits: &Limits) -> Result<(), Rejection> {
+        if self.source < StepAck::LAUNCHER {
+            id_below("source", self.source as u64, limits.robot_count as u64)?;
         }
         Ok(())
     }

@@ -5,10 +5,11 @@ use std::time::Duration;
 
 use anyhow::Context;
 use caging_runtime::clock::monotonic_ns;
+use caging_runtime::lockstep::{self, Wake, Waker};
 use caging_runtime::shutdown::termination_requested;
 use caging_runtime::{
-    Estimate, Limits, Publisher, ResolvedScenario, RtConfig, RtLoop, RunNamespace, Subscriber,
-    Topic, WorldState, create_node,
+    Estimate, IpcNode, Limits, Publisher, ResolvedScenario, RtConfig, RtLoop, RunNamespace, Stage,
+    StepAck, Subscriber, Topic, WorldState, create_node,
 };
 
 use crate::corrupt::{CorruptionWindow, apply_corruption};
@@ -23,6 +24,7 @@ pub fn run(
     scenario: &ResolvedScenario,
     namespace: &RunNamespace,
     corruption: &[CorruptionWindow],
+    lockstep: bool,
 ) -> anyhow::Result<()> {
     let n = scenario.robot_count();
     let node = create_node(namespace, NODE_NAME).context("creating the vision-stub node")?;
@@ -39,6 +41,18 @@ pub fn run(
         .context("creating the Estimate publishers")?;
     let mut estimator = Estimator::new(scenario);
     let mut out = vec![Estimate::ZERO; n];
+    if lockstep {
+        return run_lockstep(
+            scenario,
+            namespace,
+            &node,
+            &mut world,
+            &publishers,
+            &mut estimator,
+            &mut out,
+            corruption,
+        );
+    }
 
     let period = Duration::from_secs_f64(1.0 / scenario.scenario.world.rate_hz);
     // A cycle drains the ticks that arrived and, every few ticks, publishes one frame: half a
@@ -99,6 +113,99 @@ pub fn run(
         cycles = summary.cycles,
         overruns = summary.overruns,
         missed_deadlines = summary.missed_deadlines,
+        compute_p99_us = summary.compute_us.p99,
+        "vision-stub stopped"
+    );
+    Ok(())
+}
+
+/// The lockstep side (see [`caging_runtime::lockstep`]): answer each world tick in order,
+/// with the frame if one is due, then the ack that lets the due agents and world-sim go on.
+/// Every stamp is simulated time, so corruption windows and staleness land on exact ticks.
+#[allow(clippy::too_many_arguments)] // the ports and state `run` already built
+fn run_lockstep(
+    scenario: &ResolvedScenario,
+    namespace: &RunNamespace,
+    node: &IpcNode,
+    world: &mut Subscriber<WorldState>,
+    publishers: &[Publisher<Estimate>],
+    estimator: &mut Estimator,
+    out: &mut [Estimate],
+    corruption: &[CorruptionWindow],
+) -> anyhow::Result<()> {
+    let n = scenario.robot_count();
+    anyhow::ensure!(n <= 64, "lockstep tracks at most 64 robots");
+    let rate_hz = scenario.scenario.world.rate_hz;
+    let periods = lockstep::agent_period_ticks(scenario)?;
+    let acks = Publisher::<StepAck>::create(node, namespace, Topic::Lockstep(Stage::Vision))
+        .context("creating the lockstep ack publisher")?;
+    let wake = Wake::create(node, namespace, "vision")?;
+    let wake_world = Waker::open(node, namespace, "world")?;
+    let wake_agents = (0..n)
+        .map(|i| Waker::open(node, namespace, &lockstep::agent_participant(i)))
+        .collect::<Result<Vec<_>, _>>()?;
+    let period = Duration::from_secs_f64(1.0 / rate_hz);
+    let mut rt = RtLoop::new(RtConfig::new(period, period / 2)).context("starting the loop")?;
+    let mut publish_errors = 0u64;
+    let mut corrupted = 0u64;
+    let mut started = false;
+    let mut last_ready = std::time::Instant::now() - lockstep::READY_REPEAT;
+    tracing::info!(
+        run_id = namespace.run_id(),
+        robots = n,
+        "vision-stub running in lockstep"
+    );
+
+    while !termination_requested() {
+        if !started && last_ready.elapsed() >= lockstep::READY_REPEAT {
+            acks.publish(&StepAck::new(StepAck::READY, StepAck::VISION))?;
+            last_ready = std::time::Instant::now();
+        }
+        wake.wait(lockstep::POLL_SLICE)?;
+        world
+            .for_each(|state| {
+                started = true;
+                rt.begin_cycle();
+                estimator.push_truth(state);
+                let now = lockstep::tick_ns(state.tick, rate_hz);
+                if estimator.poll_frame(out).is_some() {
+                    for (estimate, publisher) in out.iter_mut().zip(publishers) {
+                        estimate.publish_stamp_ns = now;
+                        if apply_corruption(corruption, now as f64 * 1e-9, estimate) {
+                            corrupted += 1;
+                        }
+                        if publisher.publish(estimate).is_err() {
+                            publish_errors += 1;
+                        }
+                    }
+                }
+                let mut ack = StepAck::new(state.tick, StepAck::VISION);
+                for (i, robot) in state.robots().iter().enumerate() {
+                    if robot.alive == 0 {
+                        ack.lost_mask |= 1 << i;
+                    }
+                }
+                if acks.publish(&ack).is_err() {
+                    publish_errors += 1;
+                }
+                for (waker, period) in wake_agents.iter().zip(&periods) {
+                    if lockstep::is_due(state.tick, *period) {
+                        waker.wake();
+                    }
+                }
+                wake_world.wake();
+                rt.end_cycle();
+            })
+            .context("receiving WorldState")?;
+    }
+    let stats = estimator.stats();
+    let summary = rt.summary();
+    tracing::info!(
+        truths = stats.truths_received,
+        truths_rejected = world.rejected(),
+        frames = stats.frames_published,
+        corrupted,
+        publish_errors,
         compute_p99_us = summary.compute_us.p99,
         "vision-stub stopped"
     );

@@ -22,6 +22,10 @@ pub struct Cli {
     /// seconds, to exercise the receivers' validation. Repeatable.
     #[arg(long, value_name = "I@T:D")]
     pub corrupt: Vec<CorruptionWindow>,
+    /// Deterministic lockstep: answer every world tick, then acknowledge it (the launcher's
+    /// `--mode lockstep`); corruption times are then simulated seconds.
+    #[arg(long)]
+    pub lockstep: bool,
 }
 
 /// The process's whole life for parsed arguments (the binary and `caging` share it).
@@ -56,7 +60,7 @@ pub fn main(cli: Cli) -> ExitCode {
         eprintln!("vision-stub: cannot install the SIGTERM/SIGINT handler: {e}");
         return ExitCode::FAILURE;
     }
-    match crate::app::run(&scenario, &namespace, &cli.corrupt) {
+    match crate::app::run(&scenario, &namespace, &cli.corrupt, cli.lockstep) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("vision-stub: {e:#}");

@@ -3,9 +3,12 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use std::time::Duration;
+
 use crate::World;
+use crate::lockstep::{LockstepOptions, run_lockstep};
 use crate::run::{DeathWatch, Ports, RunOptions, run_loop};
-use caging_runtime::{RunNamespace, Scenario, shutdown};
+use caging_runtime::{ResolvedScenario, RunNamespace, Scenario, shutdown};
 
 /// The caging runtime's simulated world: rapier2d physics of the object and the robots,
 /// driven by each robot's Control samples, publishing ground-truth WorldState every step.
@@ -37,6 +40,16 @@ pub struct Cli {
     /// Write loop statistics and rejected-sample counts as JSON to this file at exit.
     #[arg(long, value_name = "FILE")]
     pub stats_out: Option<PathBuf>,
+    /// Deterministic lockstep: step only when vision-stub and every due agent have answered
+    /// the tick (see the caging runtime's lockstep module), as fast as they answer.
+    #[arg(long)]
+    pub lockstep: bool,
+    /// Lockstep: wall-clock milliseconds to wait for a due agent before counting it lost.
+    #[arg(long, value_name = "MS", default_value_t = 1000)]
+    pub step_deadline_ms: u64,
+    /// Lockstep: stop at the launcher's gate on every N-th tick (the launcher passes this).
+    #[arg(long, value_name = "N")]
+    pub gate_every: Option<u64>,
 }
 
 /// The process's whole life for parsed arguments (the binary and `caging` share it).
@@ -68,12 +81,17 @@ pub fn main(cli: Cli) -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    match run(
-        &cli,
-        &namespace,
-        &mut world,
-        resolved.scenario.world.rate_hz,
-    ) {
+    if cli.lockstep {
+        if let Err(e) = caging_runtime::lockstep::agent_period_ticks(&resolved) {
+            eprintln!("world-sim: {e}");
+            return ExitCode::from(2);
+        }
+        if cli.step_deadline_ms == 0 || cli.gate_every == Some(0) {
+            eprintln!("world-sim: --step-deadline-ms and --gate-every must be at least 1");
+            return ExitCode::from(2);
+        }
+    }
+    match run(&cli, &namespace, &mut world, &resolved) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("world-sim: {e:#}");
@@ -82,7 +100,12 @@ pub fn main(cli: Cli) -> ExitCode {
     }
 }
 
-fn run(cli: &Cli, namespace: &RunNamespace, world: &mut World, rate_hz: f64) -> anyhow::Result<()> {
+fn run(
+    cli: &Cli,
+    namespace: &RunNamespace,
+    world: &mut World,
+    resolved: &ResolvedScenario,
+) -> anyhow::Result<()> {
     shutdown::install_termination_handler()?;
     let mut ports = Ports::open(namespace, world.robot_count())?;
     let watch = DeathWatch::spawn(namespace.clone(), world.robot_count())?;
@@ -90,6 +113,26 @@ fn run(cli: &Cli, namespace: &RunNamespace, world: &mut World, rate_hz: f64) -> 
         duration_s: cli.duration_s,
         stats_out: cli.stats_out.clone(),
     };
-    run_loop(world, &mut ports, watch.flags(), rate_hz, &options)?;
+    if cli.lockstep {
+        let lockstep = LockstepOptions {
+            step_deadline: Duration::from_millis(cli.step_deadline_ms),
+            gate_every: cli.gate_every,
+        };
+        let stats = run_lockstep(
+            world,
+            &mut ports,
+            namespace,
+            resolved,
+            watch.flags(),
+            &options,
+            &lockstep,
+        )?;
+        if let Some(path) = &options.stats_out {
+            stats.write(path)?;
+        }
+    } else {
+        let rate_hz = resolved.scenario.world.rate_hz;
+        run_loop(world, &mut ports, watch.flags(), rate_hz, &options)?;
+    }
     Ok(())
 }

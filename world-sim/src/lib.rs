@@ -44,6 +44,7 @@
 //!   centre of mass; headings are wrapped to (−π, π].
 
 pub mod cli;
+pub mod lockstep;
 
 pub mod run;
 

@@ -228,11 +228,7 @@ pub fn run_loop(
         .duration_s
         .map(|s| (s * rate_hz).round().max(0.0) as u64);
 
-    let mut misaddressed = vec![0u64; n];
-    let mut accepted = vec![0u64; n];
-    let mut dead_robots = Vec::with_capacity(n);
-    let mut publish_errors = 0u64;
-    let mut receive_errors = 0u64;
+    let mut stats = RunStats::new(n);
     let mut state = WorldState::ZERO;
 
     world.fill_state(&mut state);
@@ -252,34 +248,18 @@ pub fn run_loop(
             break;
         }
         rt.wait_for_next_cycle();
-        for i in 0..n {
-            if dead_flags[i].load(Ordering::Relaxed) && world.robot_alive(i) {
+        for (i, dead) in dead_flags.iter().enumerate() {
+            if dead.load(Ordering::Relaxed) && world.robot_alive(i) {
                 world.set_dead(i);
-                dead_robots.push(i);
-            }
-            match ports.controls[i].latest() {
-                Ok(Some(cmd)) => {
-                    if cmd.robot_id as usize != i {
-                        misaddressed[i] += 1;
-                    } else {
-                        match world.apply_command(i, &cmd) {
-                            CommandOutcome::Accepted => accepted[i] += 1,
-                            CommandOutcome::IgnoredDead => {}
-                            CommandOutcome::WrongDrive | CommandOutcome::UnknownRobot => {
-                                misaddressed[i] += 1
-                            }
-                        }
-                    }
-                }
-                Ok(None) => {}
-                Err(_) => receive_errors += 1,
+                stats.dead_robots.push(i);
             }
         }
+        apply_controls(world, ports, &mut stats);
         world.step();
         world.fill_state(&mut state);
         state.truth_stamp_ns = clock::monotonic_ns();
         if ports.world_state.publish(&state).is_err() {
-            publish_errors += 1;
+            stats.publish_errors += 1;
         }
         if rt.end_cycle() == OverrunAction::Abort {
             tracing::error!("overrun policy says abort");
@@ -290,43 +270,86 @@ pub fn run_loop(
     let summary = rt.summary();
     drop(rt); // closes the telemetry channel
     let _ = telemetry.join();
-    let rejected: Vec<u64> = ports.controls.iter().map(|s| s.rejected()).collect();
-    for (i, s) in ports.controls.iter().enumerate() {
-        if let Some(r) = s.last_rejection() {
-            tracing::warn!(
-                robot = i,
-                "{} Control sample(s) rejected; last: {r}",
-                s.rejected()
-            );
-        }
-    }
-    let stats = RunStats {
-        ticks: world.tick(),
-        sim_time_s: world.tick() as f64 * world.dt(),
-        loop_summary: summary,
-        rejected_total: rejected.iter().sum(),
-        rejected,
-        misaddressed,
-        accepted_commands: accepted,
-        dead_robots,
-        publish_errors,
-        receive_errors,
-    };
-    tracing::info!(
-        "world-sim done: {} ticks ({:.2} s), {} overruns, {} missed deadlines, compute p50/p99/max {:.1}/{:.1}/{:.1} µs, wake-late p99 {:.1} µs, {} Control(s) rejected",
-        stats.ticks,
-        stats.sim_time_s,
-        summary.overruns,
-        summary.missed_deadlines,
-        summary.compute_us.p50,
-        summary.compute_us.p99,
-        summary.compute_us.max,
-        summary.wake_late_us.p99,
-        stats.rejected_total,
-    );
+    let stats = stats.finish(world, summary, ports);
     if let Some(path) = &options.stats_out {
-        let json = serde_json::to_string_pretty(&stats)?;
-        std::fs::write(path, json).with_context(|| format!("writing {}", path.display()))?;
+        stats.write(path)?;
     }
     Ok(stats)
+}
+
+/// Reads every robot's newest valid Control and applies it (dead robots ignore theirs).
+pub(crate) fn apply_controls(world: &mut World, ports: &mut Ports, stats: &mut RunStats) {
+    for i in 0..world.robot_count() {
+        match ports.controls[i].latest() {
+            Ok(Some(cmd)) => {
+                if cmd.robot_id as usize != i {
+                    stats.misaddressed[i] += 1;
+                } else {
+                    match world.apply_command(i, &cmd) {
+                        CommandOutcome::Accepted => stats.accepted_commands[i] += 1,
+                        CommandOutcome::IgnoredDead => {}
+                        CommandOutcome::WrongDrive | CommandOutcome::UnknownRobot => {
+                            stats.misaddressed[i] += 1
+                        }
+                    }
+                }
+            }
+            Ok(None) => {}
+            Err(_) => stats.receive_errors += 1,
+        }
+    }
+}
+
+impl RunStats {
+    pub(crate) fn new(robot_count: usize) -> Self {
+        Self {
+            ticks: 0,
+            sim_time_s: 0.0,
+            loop_summary: LoopSummary::default(),
+            rejected: Vec::new(),
+            rejected_total: 0,
+            misaddressed: vec![0; robot_count],
+            accepted_commands: vec![0; robot_count],
+            dead_robots: Vec::with_capacity(robot_count),
+            publish_errors: 0,
+            receive_errors: 0,
+        }
+    }
+
+    /// Completes the figures at the end of a run and logs them.
+    pub(crate) fn finish(mut self, world: &World, summary: LoopSummary, ports: &Ports) -> Self {
+        self.ticks = world.tick();
+        self.sim_time_s = world.tick() as f64 * world.dt();
+        self.loop_summary = summary;
+        self.rejected = ports.controls.iter().map(|s| s.rejected()).collect();
+        self.rejected_total = self.rejected.iter().sum();
+        for (i, s) in ports.controls.iter().enumerate() {
+            if let Some(r) = s.last_rejection() {
+                tracing::warn!(
+                    robot = i,
+                    "{} Control sample(s) rejected; last: {r}",
+                    s.rejected()
+                );
+            }
+        }
+        tracing::info!(
+            "world-sim done: {} ticks ({:.2} s), {} overruns, {} missed deadlines, compute p50/p99/max {:.1}/{:.1}/{:.1} µs, wake-late p99 {:.1} µs, {} Control(s) rejected",
+            self.ticks,
+            self.sim_time_s,
+            summary.overruns,
+            summary.missed_deadlines,
+            summary.compute_us.p50,
+            summary.compute_us.p99,
+            summary.compute_us.max,
+            summary.wake_late_us.p99,
+            self.rejected_total,
+        );
+        self
+    }
+
+    /// Writes the figures as JSON (`--stats-out`).
+    pub fn write(&self, path: &std::path::Path) -> anyhow::Result<()> {
+        let json = serde_json::to_string_pretty(self)?;
+        std::fs::write(path, json).with_context(|| format!("writing {}", path.display()))
+    }
 }

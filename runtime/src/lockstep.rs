@@ -1,0 +1,205 @@
+//! The deterministic lockstep protocol (DESIGN.md section 3), shared by every process.
+//!
+//! One world tick k goes: world-sim publishes `WorldState(k)` and wakes vision-stub;
+//! vision-stub answers for k (its Estimates, if a frame is due, then a [`StepAck`] carrying
+//! world-sim's lost-robot mask) and wakes the agents due at k; each of them publishes its
+//! Control and Status for k, then its own ack, and wakes world-sim. On the launcher's monitor
+//! ticks world-sim then stops at a gate until the launcher has looked at tick k (and injected
+//! any fault due then, while nobody is computing). Then world-sim steps.
+//!
+//! Time is simulated: tick k is at `k / rate_hz` seconds, and every stamp is that time in
+//! nanoseconds. Before tick 0, every participant repeats a READY ack until world-sim, having
+//! heard from everyone, publishes tick 0: samples sent before a subscriber exists are lost.
+//!
+//! Samples travel on publish-subscribe services; the events below only wake a waiting
+//! process up, so a lost or spurious wake-up costs at most one wait timeout, never a sample.
+
+use std::time::Duration;
+
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::prelude::ipc;
+use iceoryx2::service::port_factory::event::PortFactory;
+
+use crate::namespace::RunNamespace;
+use crate::ports::{IpcNode, PortError};
+use crate::samples::MAX_ROBOTS;
+use crate::scenario::ResolvedScenario;
+
+/// How long a waiting process sleeps at most before it checks for termination again.
+pub const POLL_SLICE: Duration = Duration::from_millis(20);
+
+/// How often a participant repeats READY before tick 0.
+pub const READY_REPEAT: Duration = Duration::from_millis(10);
+
+/// Default wall-clock time world-sim waits for a due agent's answer before counting it lost.
+pub const DEFAULT_STEP_DEADLINE: Duration = Duration::from_millis(1000);
+
+/// The wake-up name of robot `i`'s agent.
+pub fn agent_participant(i: usize) -> String {
+    format!("robot-{i}")
+}
+
+/// Simulated time of `tick` in nanoseconds.
+pub fn tick_ns(tick: u64, rate_hz: f64) -> u64 {
+    (tick as f64 * 1e9 / rate_hz).round() as u64
+}
+
+/// The world ticks per agent period, when the period is a whole number of ticks (lockstep
+/// runs agents on ticks `k` with `k % period_ticks == 0`).
+pub fn period_ticks(period_ms: f64, rate_hz: f64) -> Option<u64> {
+    let ticks = period_ms * 1e-3 * rate_hz;
+    let rounded = ticks.round();
+    ((ticks - rounded).abs() < 1e-6 && rounded >= 1.0).then_some(rounded as u64)
+}
+
+/// Is an agent with this period due at `tick`?
+pub fn is_due(tick: u64, period_ticks: u64) -> bool {
+    period_ticks > 0 && tick.is_multiple_of(period_ticks)
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum LockstepError {
+    #[error(
+        "lockstep runs each agent on whole world ticks: robot {robot} has period_ms = {period_ms}, \
+         not a multiple of the world's tick ({tick_ms} ms at world.rate_hz = {rate_hz})"
+    )]
+    PeriodNotWholeTicks {
+        robot: usize,
+        period_ms: f64,
+        tick_ms: f64,
+        rate_hz: f64,
+    },
+}
+
+/// Every agent's period in world ticks, or which one is not a whole number of ticks.
+pub fn agent_period_ticks(resolved: &ResolvedScenario) -> Result<Vec<u64>, LockstepError> {
+    let rate_hz = resolved.scenario.world.rate_hz;
+    resolved
+        .agent_timing
+        .iter()
+        .enumerate()
+        .map(|(robot, t)| {
+            period_ticks(t.period_ms, rate_hz).ok_or(LockstepError::PeriodNotWholeTicks {
+                robot,
+                period_ms: t.period_ms,
+                tick_ms: 1e3 / rate_hz,
+                rate_hz,
+            })
+        })
+        .collect()
+}
+
+fn open_event(
+    node: &IpcNode,
+    namespace: &RunNamespace,
+    participant: &str,
+) -> Result<PortFactory<ipc::Service>, PortError> {
+    let name = namespace.wake_service_name(participant)?;
+    node.service_builder(&name)
+        .event()
+        .max_notifiers(MAX_ROBOTS + 4)
+        .max_listeners(2)
+        .max_nodes(MAX_ROBOTS + 8)
+        .open_or_create()
+        .map_err(|e| PortError::Service {
+            service: format!("caging/wake/{participant}"),
+            reason: format!("{e:?}"),
+        })
+}
+
+/// This process's wake-up: others notify it when a sample it waits for was published.
+pub struct Wake {
+    listener: Listener<ipc::Service>,
+    service: String,
+    _service: PortFactory<ipc::Service>,
+}
+
+impl Wake {
+    pub fn create(
+        node: &IpcNode,
+        namespace: &RunNamespace,
+        participant: &str,
+    ) -> Result<Self, PortError> {
+        let service = open_event(node, namespace, participant)?;
+        let listener = service
+            .listener_builder()
+            .create()
+            .map_err(|e| PortError::Port {
+                port: "listener",
+                service: format!("caging/wake/{participant}"),
+                reason: format!("{e:?}"),
+            })?;
+        Ok(Self {
+            listener,
+            service: format!("caging/wake/{participant}"),
+            _service: service,
+        })
+    }
+
+    /// Sleeps until notified or `timeout` passes; consumes every pending notification.
+    /// A signal (SIGTERM asking this process to stop) ends the wait early, without error.
+    pub fn wait(&self, timeout: Duration) -> Result<(), PortError> {
+        match self.listener.timed_wait(|_| {}, timeout) {
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
+            Err(e) => Err(PortError::Wait {
+                service: self.service.clone(),
+                reason: format!("{e:?}"),
+            }),
+        }
+    }
+}
+
+/// Wakes one other participant.
+pub struct Waker {
+    notifier: Notifier<ipc::Service>,
+    _service: PortFactory<ipc::Service>,
+}
+
+impl Waker {
+    pub fn open(
+        node: &IpcNode,
+        namespace: &RunNamespace,
+        participant: &str,
+    ) -> Result<Self, PortError> {
+        let service = open_event(node, namespace, participant)?;
+        let notifier = service
+            .notifier_builder()
+            .create()
+            .map_err(|e| PortError::Port {
+                port: "notifier",
+                service: format!("caging/wake/{participant}"),
+                reason: format!("{e:?}"),
+            })?;
+        Ok(Self {
+            notifier,
+            _service: service,
+        })
+    }
+
+    /// A failed notification is harmless (the waiter re-polls after [`POLL_SLICE`]), so it is
+    /// only counted by the caller if it cares.
+    pub fn wake(&self) -> bool {
+        self.notifier.notify().is_ok()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn agent_periods_map_to_whole_ticks_or_are_refused() {
+        assert_eq!(period_ticks(5.0, 1000.0), Some(5));
+        assert_eq!(period_ticks(10.0, 500.0), Some(5));
+        assert_eq!(period_ticks(2.5, 1000.0), None);
+        assert_eq!(period_ticks(0.5, 1000.0), None);
+        assert!(is_due(0, 5) && is_due(10, 5) && !is_due(7, 5));
+    }
+
+    #[test]
+    fn tick_time_is_exact_at_round_rates() {
+        assert_eq!(tick_ns(0, 1000.0), 0);
+        assert_eq!(tick_ns(12_345, 1000.0), 12_345_000_000);
+    }
+}
