@@ -4,7 +4,9 @@
 
 pub mod bench;
 pub mod faults;
+pub mod monitor;
 pub mod plots;
+pub mod recording;
 pub mod report;
 pub mod run;
 pub mod soak;

@@ -25,6 +25,14 @@ enum Cmd {
         /// Scenario file (TOML).
         scenario: PathBuf,
     },
+    /// Rebuild report.json, trace.csv and the plots of a run from its recording (run.mcap).
+    Report {
+        /// A run folder (its run.mcap is read) or an .mcap file.
+        recording: PathBuf,
+        /// Where to write them (default: the folder the recording is in).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Run many seeded `--chaos` trials and print the success rate, the worst detection time
     /// and any leftovers (a soak: not part of the test suite).
     Soak(caging::soak::SoakArgs),
@@ -105,6 +113,40 @@ fn main() -> ExitCode {
                 ExitCode::from(USAGE_ERROR)
             }
         },
+        Cmd::Report { recording, out } => {
+            let file = if recording.is_dir() {
+                recording.join("run.mcap")
+            } else {
+                recording.clone()
+            };
+            if !file.is_file() {
+                eprintln!(
+                    "caging report: {} is not a recording (give a run folder with run.mcap, or an .mcap file)",
+                    recording.display()
+                );
+                return ExitCode::from(USAGE_ERROR);
+            }
+            let out = out.unwrap_or_else(|| {
+                file.parent()
+                    .map_or_else(|| PathBuf::from("."), |p| p.to_path_buf())
+            });
+            match caging::run::report_from_recording(&file, &out) {
+                Ok(report) => {
+                    println!(
+                        "rebuilt from {}: outcome {:?}, {} trace rows; wrote report.json, trace.csv, trajectory.svg and loops.svg to {}",
+                        file.display(),
+                        report.outcome,
+                        report.closure.monitored_ticks,
+                        out.display()
+                    );
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("caging report: {e:#}");
+                    ExitCode::from(USAGE_ERROR)
+                }
+            }
+        }
         Cmd::WorldSim(args) => world_sim::cli::main(args),
         Cmd::VisionStub(args) => vision_stub::cli::main(args),
         Cmd::RobotAgent(args) => robot_agent::cli::main(args),

@@ -148,7 +148,7 @@ pub fn write_trace(path: &Path, robots: usize, rows: &[TraceRow]) -> anyhow::Res
             ",r{i}_x,r{i}_y,r{i}_th,r{i}_alive,r{i}_mode,r{i}_closed"
         )?;
     }
-    writeln!(out)?;
+    writeln!(out, ",true_caged")?;
     for row in rows {
         write!(
             out,

@@ -6,27 +6,21 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use caging_core::{Mode, Pose};
+use anyhow::Context;
+use caging_core::Mode;
 use caging_runtime::clock::monotonic_ns;
 use caging_runtime::lockstep::{self, Wake, Waker};
-use caging_runtime::rt_loop::{Percentiles, percentiles_us};
-use caging_runtime::scenario::DeadRobotPolicy;
 use caging_runtime::{
-    AgentStatus, Control, IpcNode, Limits, Publisher, ResolvedScenario, RunNamespace, Stage,
-    StepAck, Subscriber, Topic, WorldState, create_node, liveliness, shutdown,
+    AgentStatus, Control, Estimate, IpcNode, Limits, Publisher, ResolvedScenario, RunNamespace,
+    Scenario, Stage, StepAck, Subscriber, Topic, WorldState, create_node, liveliness, shutdown,
 };
-use glam::DVec2;
 
 use crate::faults::{FaultKind, FaultSpec};
-use crate::report::{
-    AgentEntry, ClosureStats, FaultRecord, LatencyStats, Outcome, ProcessEntry, Report, TraceRobot,
-    TraceRow, write_trace,
-};
+use crate::monitor::{Monitor, RunEnd, monitor_every, robot_index};
+use crate::recording::{Look, Recorded, Recorder, Recording};
+use crate::report::{Outcome, ProcessEntry, Report, TraceRow, write_trace};
 use crate::supervisor::Supervisor;
 
-/// Truth is monitored, and the trace written, on every this-many-th physics tick at most
-/// (100 Hz at the default 1 kHz world).
-const TRACE_HZ: f64 = 100.0;
 /// After first closure, the truth monitor finding the object uncaged this long ends the run.
 const CLOSURE_LOST_AFTER_S: f64 = 5.0;
 /// How long to watch the agents reach SafeStop after world-sim or vision-stub died.
@@ -190,63 +184,6 @@ pub fn clean_stale_runs() {
     }
 }
 
-/// Per fault, what the monitor learns as the run goes.
-struct FaultState {
-    spec: FaultSpec,
-    injected_ns: Option<u64>,
-    ended: bool,
-    observers: Vec<usize>,
-    detected_ns: Vec<Option<u64>>,
-    recaged_ns: Option<u64>,
-    caged_throughout: bool,
-    object_at_injection: Option<DVec2>,
-    max_moved: f64,
-    truth_recaged: bool,
-}
-
-fn robot_index(name: &str) -> Option<usize> {
-    name.strip_prefix("robot-").and_then(|i| i.parse().ok())
-}
-
-/// Penetration the physics engine allows at a contact (world-sim measured < 1 mm when robots
-/// squeeze the object). The truth monitor counts a robot touching the object as contact, not
-/// as the object sitting inside that robot's C-obstacle.
-const CONTACT_TOLERANCE_M: f64 = 0.003;
-
-/// The footprint outline eroded by at least `by` on every side: scaled about its centroid by
-/// 1 − by/h_min, which moves each edge (at distance h ≥ h_min) inward by (by/h_min)·h ≥ by.
-fn eroded(outline: &[DVec2], by: f64) -> Vec<DVec2> {
-    let centroid = outline.iter().copied().sum::<DVec2>() / outline.len() as f64;
-    let h_min = (0..outline.len())
-        .map(|k| {
-            let (a, b) = (outline[k], outline[(k + 1) % outline.len()]);
-            let edge = (b - a).normalize_or_zero();
-            edge.perp_dot(centroid - a).abs()
-        })
-        .fold(f64::INFINITY, f64::min);
-    let scale = (1.0 - by / h_min).max(0.5);
-    outline
-        .iter()
-        .map(|v| centroid + (*v - centroid) * scale)
-        .collect()
-}
-
-/// World-frame footprints of every robot body present, for the truth monitor.
-fn footprints(world: &WorldState, outline: &[DVec2]) -> Vec<Vec<DVec2>> {
-    world
-        .robots()
-        .iter()
-        .filter(|r| r.present == 1)
-        .map(|r| {
-            let rot = DVec2::from_angle(r.pose.theta);
-            outline
-                .iter()
-                .map(|v| r.pose.position() + rot.rotate(*v))
-                .collect()
-        })
-        .collect()
-}
-
 /// Runs the group to its end; returns the process exit code (0, 1).
 pub fn run(options: RunOptions) -> anyhow::Result<i32> {
     let RunOptions {
@@ -279,18 +216,35 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
 
     let node = create_node(&namespace, "caging-launcher")?;
     let mut world_sub =
-        Subscriber::<WorldState>::create(&node, &namespace, Topic::WorldState, limits)?;
+        Subscriber::<WorldState>::create_recording(&node, &namespace, Topic::WorldState, limits)?;
     let mut status_sub =
-        Subscriber::<AgentStatus>::create(&node, &namespace, Topic::Status, limits)?;
+        Subscriber::<AgentStatus>::create_recording(&node, &namespace, Topic::Status, limits)?;
     let mut control_subs = (0..n)
-        .map(|i| Subscriber::<Control>::create(&node, &namespace, Topic::Control(i as u32), limits))
+        .map(|i| {
+            Subscriber::<Control>::create_recording(
+                &node,
+                &namespace,
+                Topic::Control(i as u32),
+                limits,
+            )
+        })
         .collect::<Result<Vec<_>, _>>()?;
     let mut gate_sync = if lockstep_mode {
         Some(GateSync::open(&node, &namespace, limits)?)
     } else {
         None
     };
-    let monitor_every = ((scenario.world.rate_hz / TRACE_HZ).round() as u64).max(1);
+    let mut estimate_subs = (0..n)
+        .map(|i| {
+            Subscriber::<Estimate>::create_recording(
+                &node,
+                &namespace,
+                Topic::Estimate(i as u32),
+                limits,
+            )
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let monitor_every = monitor_every(&resolved);
 
     let log_file =
         |name: &str| std::fs::File::create(out.join("logs").join(format!("{name}.log"))).ok();
@@ -349,48 +303,26 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
         );
     }
 
-    let object = resolved.object_polygon();
-    let outline: Vec<DVec2> = eroded(
-        &resolved
-            .robot_footprint_vertices
-            .iter()
-            .map(|v| DVec2::new(v[0], v[1]))
-            .collect::<Vec<_>>(),
-        CONTACT_TOLERANCE_M,
-    );
-    let goal = resolved.goal();
-
-    let mut statuses: Vec<Option<AgentStatus>> = vec![None; n];
-    let mut latency = hdrhistogram::Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)?;
-    let mut trace: Vec<TraceRow> = Vec::new();
-    let mut closure = ClosureStats {
-        monitor_every_ticks: monitor_every,
-        ..ClosureStats::default()
+    let mut recorder = {
+        let mut metadata = std::collections::BTreeMap::new();
+        metadata.insert("run_id".to_string(), run_id.clone());
+        metadata.insert("scenario".to_string(), scenario.name.clone());
+        metadata.insert("mode".to_string(), format!("{mode:?}").to_lowercase());
+        let mut r = Recorder::create(&out.join("run.mcap"), n, start_ns, metadata)?;
+        r.attach(
+            "scenario.toml",
+            "application/toml",
+            scenario.to_toml().as_bytes(),
+        )?;
+        r.attach(
+            "faults.json",
+            "application/json",
+            &serde_json::to_vec_pretty(&faults)?,
+        )?;
+        r
     };
-    let mut claimed_ticks = 0u64;
-    let mut caged_ticks = 0u64;
-    let mut ticks_since_first = 0u64;
-    let mut caged_since_first = 0u64;
-    let mut unexcused_uncaged = 0u64;
-    let mut uncaged_since_s: Option<f64> = None;
-    let mut latest_world: Option<WorldState> = None;
-    let mut time_to_goal: Option<f64> = None;
+    let mut monitor = Monitor::new(&resolved, &faults, mode);
     let mut pending: VecDeque<(f64, usize, i32)> = VecDeque::new(); // (at_s, fault index, signal)
-    let mut fault_states: Vec<FaultState> = faults
-        .iter()
-        .map(|f| FaultState {
-            spec: f.clone(),
-            injected_ns: None,
-            ended: false,
-            observers: Vec::new(),
-            detected_ns: Vec::new(),
-            recaged_ns: None,
-            caged_throughout: true,
-            object_at_injection: None,
-            max_moved: 0.0,
-            truth_recaged: false,
-        })
-        .collect();
     for (k, f) in faults.iter().enumerate() {
         match f.kind {
             FaultKind::Kill => pending.push_back((f.at_s, k, libc::SIGKILL)),
@@ -410,9 +342,9 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
     let mut infra_dead: Option<(String, Instant)> = None;
     let mut killed_by_us: Vec<String> = Vec::new();
     let mut last_progress = Instant::now();
-
     let mut reaped_by_faults: Vec<(String, std::process::ExitStatus)> = Vec::new();
     let mut sim_elapsed = 0.0;
+    let mut last_now_ns = start_ns;
     while outcome.is_none() {
         // Realtime: look every 2 ms. Lockstep: look when world-sim waits at a gate, and only
         // then (what arrives between gates belongs to a tick still in progress).
@@ -429,116 +361,88 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
                 let ns = lockstep::tick_ns(tick, scenario.world.rate_hz);
                 (ns, ns as f64 / 1e9)
             }
-            None if lockstep_mode => (0, sim_elapsed),
+            None if lockstep_mode => (last_now_ns, sim_elapsed),
             None => (monotonic_ns(), start.elapsed().as_secs_f64()),
         };
         sim_elapsed = elapsed;
+        last_now_ns = now_ns;
 
-        // Faults due now.
-        while let Some(&(at, k, signal)) = pending.front() {
-            if !look {
-                break;
-            }
-            if at > elapsed {
-                break;
-            }
-            pending.pop_front();
-            let state = &mut fault_states[k];
-            let target = state.spec.target.clone();
-            if signal != 0 {
-                if let Err(e) = supervisor.signal(&target, signal) {
-                    tracing::warn!("fault on {target}: {e}");
-                }
-                if signal == libc::SIGKILL {
-                    killed_by_us.push(target.clone());
-                    // Lockstep: the victim is gone before the tick goes on, in every run.
-                    if lockstep_mode
-                        && let Some(status) = supervisor.wait_exit(&target, Duration::from_secs(2))
-                    {
-                        reaped_by_faults.push((target.clone(), status));
-                    }
-                }
-            }
-            if signal == libc::SIGCONT {
-                state.ended = true;
-                continue;
-            }
-            state.injected_ns = Some(now_ns);
-            state.object_at_injection = latest_world.map(|w| w.object_pose.position());
-            state.observers = match robot_index(&target) {
-                Some(victim) if state.spec.kind != FaultKind::Corrupt => {
-                    let neighbours: Vec<usize> = statuses
-                        .iter()
-                        .flatten()
-                        .filter(|s| {
-                            s.left_neighbour == victim as i32 || s.right_neighbour == victim as i32
-                        })
-                        .map(|s| s.robot_id as usize)
-                        .filter(|&i| i != victim)
-                        .collect();
-                    if neighbours.is_empty() {
-                        (0..n).filter(|&i| i != victim).collect()
-                    } else {
-                        neighbours
-                    }
-                }
-                Some(victim) => vec![victim],
-                None => (0..n).collect(),
-            };
-            state.detected_ns = vec![None; state.observers.len()];
-            if !quiet {
-                eprintln!(
-                    "caging: t={elapsed:.2}s injected {:?} on {target}",
-                    state.spec.kind
-                );
-            }
-        }
-
-        // Truth.
-        let mut worlds: Vec<WorldState> = Vec::new();
         if look {
+            monitor.begin_look(now_ns);
+            recorder.look(now_ns, &Look::Begin { now_ns })?;
+            // Faults due now.
+            while let Some(&(at, k, signal)) = pending.front() {
+                if at > elapsed {
+                    break;
+                }
+                pending.pop_front();
+                let target = faults[k].target.clone();
+                if signal != 0 {
+                    if let Err(e) = supervisor.signal(&target, signal) {
+                        tracing::warn!("fault on {target}: {e}");
+                    }
+                    if signal == libc::SIGKILL {
+                        killed_by_us.push(target.clone());
+                        // Lockstep: the victim is gone before the tick goes on, in every run.
+                        if lockstep_mode
+                            && let Some(status) =
+                                supervisor.wait_exit(&target, Duration::from_secs(2))
+                        {
+                            reaped_by_faults.push((target.clone(), status));
+                        }
+                    }
+                }
+                if signal == libc::SIGCONT {
+                    continue;
+                }
+                monitor.fault_injected(k);
+                recorder.look(
+                    now_ns,
+                    &Look::FaultInjected {
+                        fault: k,
+                        target: target.clone(),
+                    },
+                )?;
+                if !quiet {
+                    eprintln!(
+                        "caging: t={elapsed:.2}s injected {:?} on {target}",
+                        faults[k].kind
+                    );
+                }
+            }
+
+            // Samples, in the order the monitor (and a replay of the recording) takes them.
+            let mut record_error = None;
             world_sub.for_each(|w| {
-                if w.tick % monitor_every == 0 {
-                    worlds.push(*w);
+                let monitored = monitor.monitors(w.tick);
+                monitor.world(w);
+                if let Err(e) = recorder.world(w, monitored) {
+                    record_error.get_or_insert(e);
                 }
-                latest_world = Some(*w);
             })?;
-            // Statuses and controls.
+            for sub in &mut estimate_subs {
+                sub.for_each(|e| {
+                    if let Err(err) = recorder.estimate(e) {
+                        record_error.get_or_insert(err);
+                    }
+                })?;
+            }
             status_sub.for_each(|s| {
-                let i = s.robot_id as usize;
-                if statuses[i].is_none_or(|old| old.stamp_ns <= s.stamp_ns) {
-                    statuses[i] = Some(*s);
-                }
-                for f in fault_states.iter_mut() {
-                    let Some(injected) = f.injected_ns else {
-                        continue;
-                    };
-                    if s.stamp_ns < injected {
-                        continue;
-                    }
-                    for (o, observer) in f.observers.iter().enumerate() {
-                        if *observer != i || f.detected_ns[o].is_some() {
-                            continue;
-                        }
-                        let shown = match (f.spec.kind, robot_index(&f.spec.target)) {
-                            (FaultKind::Corrupt, _) => s.inputs_valid == 0,
-                            (_, Some(victim)) => s.alive_view[victim] == 0,
-                            (_, None) => s.mode == Mode::SafeStop as u8,
-                        };
-                        if shown {
-                            f.detected_ns[o] = Some(s.stamp_ns);
-                        }
-                    }
+                monitor.status(s);
+                if let Err(e) = recorder.status(s) {
+                    record_error.get_or_insert(e);
                 }
             })?;
             for sub in &mut control_subs {
                 sub.for_each(|c| {
-                    // A SafeStop command answers no fresh estimate: its age is not pipeline latency.
-                    // Lockstep stamps are simulated time: no latency to measure.
-                    if !lockstep_mode && c.truth_stamp_ns != 0 && c.mode != Mode::SafeStop as u8 {
-                        latency.saturating_record(now_ns.saturating_sub(c.truth_stamp_ns).max(1));
+                    monitor.control(c);
+                    if let Err(e) = recorder.control(c) {
+                        record_error.get_or_insert(e);
                     }
                 })?;
+            }
+            if let Some(e) = record_error {
+                return Err(e.context("writing the recording"));
             }
         }
 
@@ -549,114 +453,21 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
                     .is_some_and(|c| c.running() && !c.stalled)
             })
             .collect();
-        for w in &worlds {
-            let t = w.sim_time_ns as f64 / 1e9;
-            let caged = caging_core::truth::object_caged_footprints(
-                &object,
-                Pose::new(w.object_pose.position(), w.object_pose.theta),
-                &footprints(w, &outline),
-            );
-            let live: Vec<usize> = (0..n).filter(|&i| running[i]).collect();
-            let team_claims = live.len() >= 3
-                && live
-                    .iter()
-                    .all(|&i| statuses[i].is_some_and(|s| s.closure_claimed == 1));
-            closure.monitored_ticks += 1;
-            claimed_ticks += u64::from(team_claims);
-            caged_ticks += u64::from(caged);
-            if team_claims && closure.first_established_s.is_none() {
-                closure.first_established_s = Some(t);
-            }
-            if team_claims && !caged {
-                closure.soundness_violations += 1;
-                if closure.violation_times_s.len() < 20 {
-                    closure.violation_times_s.push(t);
-                }
-            }
-            // With `dead_robot = "remove"` a killed robot's body leaves the cage: the object may
-            // be uncaged until the survivors re-close (the report says how far it moved).
-            let excused = fault_states.iter().any(|f| {
-                f.injected_ns.is_some()
-                    && !f.truth_recaged
-                    && f.spec.kind == FaultKind::Kill
-                    && scenario.world.dead_robot == DeadRobotPolicy::Remove
-            });
-            if closure.first_established_s.is_some() && time_to_goal.is_none() {
-                ticks_since_first += 1;
-                caged_since_first += u64::from(caged);
-                if !caged && !excused {
-                    unexcused_uncaged += 1;
-                }
-                if caged {
-                    uncaged_since_s = None;
-                } else if uncaged_since_s.is_none() {
-                    uncaged_since_s = Some(t);
-                }
-            }
-            for f in fault_states.iter_mut() {
-                if f.injected_ns.is_none() {
-                    continue;
-                }
-                if !caged {
-                    f.caged_throughout = false;
-                }
-                if !f.truth_recaged {
-                    if let Some(p0) = f.object_at_injection {
-                        f.max_moved = f.max_moved.max((w.object_pose.position() - p0).length());
-                    }
-                    if caged && team_claims {
-                        f.truth_recaged = true;
-                    }
-                }
-                if f.recaged_ns.is_none() && team_claims {
-                    let resumed = match f.spec.kind {
-                        FaultKind::Kill => true,
-                        _ => {
-                            now_ns
-                                >= f.injected_ns.unwrap_or(0)
-                                    + (f.spec.duration_s.unwrap_or(0.0) * 1e9) as u64
-                        }
-                    };
-                    let victim_back = match (f.spec.kind, robot_index(&f.spec.target)) {
-                        (FaultKind::Kill, _) | (_, None) => true,
-                        (_, Some(v)) => statuses[v].is_some_and(|s| {
-                            s.closure_claimed == 1 && s.stamp_ns > f.injected_ns.unwrap_or(0)
-                        }),
-                    };
-                    let all_detected = f.detected_ns.iter().all(|d| d.is_some());
-                    if resumed && victim_back && all_detected {
-                        f.recaged_ns = Some(now_ns);
-                    }
-                }
-            }
-            trace.push(TraceRow {
-                t,
-                object: [w.object_pose.x, w.object_pose.y, w.object_pose.theta],
-                robots: (0..n)
-                    .map(|i| {
-                        let r = w.robots[i];
-                        let s = statuses[i];
-                        TraceRobot {
-                            pose: [r.pose.x, r.pose.y, r.pose.theta],
-                            alive: r.alive == 1,
-                            mode: s
-                                .and_then(|s| Mode::from_u8(s.mode))
-                                .map_or("Approach", |m| m.as_str()),
-                            closed: s.is_some_and(|s| s.closure_claimed == 1),
-                        }
-                    })
-                    .collect(),
-                caged,
-            });
-            if w.object_at_goal == 1 && time_to_goal.is_none() {
-                time_to_goal = Some(t);
-                outcome = Some((
+        if look {
+            monitor.end_look(&running);
+            recorder.look(
+                now_ns,
+                &Look::End {
+                    running: running.clone(),
+                },
+            )?;
+            if let Some(t) = monitor.goal_reached() {
+                outcome.get_or_insert((
                     Outcome::GoalReached,
                     format!("object reached the goal at t={t:.2}s"),
                 ));
             }
         }
-
         if let (Some(sync), Some(tick)) = (&gate_sync, gate) {
             sync.release(tick)?;
         }
@@ -686,14 +497,11 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
             }
         }
         if let Some((name, since)) = &infra_dead {
+            let statuses = monitor.statuses();
             let all_safe = (0..n).filter(|&i| running[i]).all(|i| {
                 statuses[i].is_some_and(|s| s.mode == Mode::SafeStop as u8 && s.stamp_ns > start_ns)
             });
-            let all_detected = fault_states
-                .iter()
-                .filter(|f| &f.spec.target == name)
-                .all(|f| f.detected_ns.iter().all(|d| d.is_some()));
-            if (all_safe && all_detected) || since.elapsed() > SAFE_STOP_WATCH {
+            if (all_safe && monitor.all_detected(name)) || since.elapsed() > SAFE_STOP_WATCH {
                 outcome.get_or_insert((
                     Outcome::Aborted,
                     format!("{name} died; every agent went to SafeStop"),
@@ -707,8 +515,8 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
                 outcome.get_or_insert((Outcome::Aborted, "fewer than 3 agents remain".to_string()));
             }
         }
-        if let Some(since) = uncaged_since_s
-            && let Some(w) = latest_world
+        if let Some(since) = monitor.uncaged_since_s()
+            && let Some(w) = monitor.latest_world()
             && w.sim_time_ns as f64 / 1e9 - since > CLOSURE_LOST_AFTER_S
         {
             outcome.get_or_insert((
@@ -739,27 +547,8 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
 
         if !quiet && last_progress.elapsed() > Duration::from_secs(1) {
             last_progress = Instant::now();
-            if let Some(w) = latest_world {
-                let modes: Vec<String> = (0..n)
-                    .map(|i| {
-                        let mode = statuses[i]
-                            .and_then(|s| Mode::from_u8(s.mode))
-                            .map_or("-", |m| m.as_str());
-                        if running[i] {
-                            format!("r{i}:{mode}")
-                        } else {
-                            format!("r{i}:dead")
-                        }
-                    })
-                    .collect();
-                eprintln!(
-                    "caging: t={:5.1}s  goal {:.2} m  closure claimed {:>3.0}% true {:>3.0}%  {}",
-                    w.sim_time_ns as f64 / 1e9,
-                    (w.object_pose.position() - goal).length(),
-                    100.0 * claimed_ticks as f64 / closure.monitored_ticks.max(1) as f64,
-                    100.0 * caged_ticks as f64 / closure.monitored_ticks.max(1) as f64,
-                    modes.join(" ")
-                );
+            if let Some(line) = monitor.progress_line(&running) {
+                eprintln!("{line}");
             }
         }
     }
@@ -771,6 +560,7 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
     // Stop and reap everything, then read what the children wrote.
     supervisor.stop_all(Duration::from_secs(3));
     drop(gate_sync);
+    drop(estimate_subs);
     drop(control_subs);
     drop(status_sub);
     drop(world_sub);
@@ -781,158 +571,135 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
         .map(|p| p.display().to_string())
         .collect();
 
-    closure.claimed_fraction = claimed_ticks as f64 / closure.monitored_ticks.max(1) as f64;
-    closure.true_fraction = caged_ticks as f64 / closure.monitored_ticks.max(1) as f64;
-    closure.true_fraction_since_first = if ticks_since_first > 0 {
-        caged_since_first as f64 / ticks_since_first as f64
-    } else {
-        0.0
-    };
-
-    let read_json = |path: PathBuf| -> Option<serde_json::Value> {
-        std::fs::read_to_string(path)
-            .ok()
-            .and_then(|t| serde_json::from_str(&t).ok())
-    };
-    let agents: Vec<AgentEntry> = (0..n)
-        .map(|i| {
-            let timing = resolved.agent_timing[i];
-            let file = read_json(out.join("agents").join(format!("robot-{i}.json")));
-            let last = statuses[i];
-            let mut entry = AgentEntry {
-                name: format!("robot-{i}"),
-                period_ms: timing.period_ms,
-                budget_ms: timing.budget_ms,
-                final_mode: last
-                    .and_then(|s| Mode::from_u8(s.mode))
-                    .map_or("-", |m| m.as_str())
-                    .to_string(),
-                ..AgentEntry::default()
-            };
-            if let Some(v) = file {
-                let summary = &v["loop_summary"];
-                let p = |key: &str| Percentiles {
-                    p50: summary[key]["p50"].as_f64().unwrap_or(0.0),
-                    p99: summary[key]["p99"].as_f64().unwrap_or(0.0),
-                    max: summary[key]["max"].as_f64().unwrap_or(0.0),
-                };
-                entry.cycles = summary["cycles"].as_u64().unwrap_or(0);
-                entry.overruns = summary["overruns"].as_u64().unwrap_or(0);
-                entry.compute_us = p("compute_us");
-                entry.wake_late_us = p("wake_late_us");
-                entry.rejected_samples = v["rejected_estimates"].as_u64().unwrap_or(0)
-                    + v["rejected_statuses"].as_u64().unwrap_or(0);
-                entry.source = "stats_file".to_string();
-                entry.histograms =
-                    serde_json::from_value(v["histograms"].clone()).unwrap_or_default();
-            } else if let Some(s) = last {
-                entry.cycles = s.loop_stats.cycles;
-                entry.overruns = s.loop_stats.overruns;
-                entry.compute_us.max = s.loop_stats.compute_ns_max as f64 / 1e3;
-                entry.wake_late_us.max = s.loop_stats.wake_late_ns_max as f64 / 1e3;
-                entry.rejected_samples = s.loop_stats.rejected_samples;
-                entry.source = "last_status".to_string();
-            }
-            entry
-        })
-        .collect();
-
-    let fault_records: Vec<FaultRecord> = fault_states
-        .iter()
-        .map(|f| {
-            let injected = f.injected_ns.unwrap_or(0);
-            FaultRecord {
-                kind: f.spec.kind,
-                target: f.spec.target.clone(),
-                at_s: f.spec.at_s,
-                duration_s: f.spec.duration_s,
-                detected_after_ms: if f.injected_ns.is_some()
-                    && f.detected_ns.iter().all(|d| d.is_some())
-                    && !f.detected_ns.is_empty()
-                {
-                    f.detected_ns
-                        .iter()
-                        .flatten()
-                        .map(|d| d.saturating_sub(injected) as f64 / 1e6)
-                        .reduce(f64::max)
-                } else {
-                    None
-                },
-                recaged_after_s: f
-                    .recaged_ns
-                    .map(|r| r.saturating_sub(injected) as f64 / 1e9),
-                caged_throughout: f.injected_ns.is_some() && f.caged_throughout,
-                object_moved_before_recaged_m: f.injected_ns.map(|_| f.max_moved),
-            }
-        })
-        .collect();
-
-    let processes: Vec<ProcessEntry> = supervisor
-        .children()
-        .iter()
-        .map(|c| ProcessEntry {
-            name: c.name.clone(),
-            pid: c.pid(),
-            exit: c.exit.map_or("unknown".to_string(), |s| s.to_string()),
-        })
-        .collect();
-    let final_distance =
-        latest_world.map_or(f64::NAN, |w| (w.object_pose.position() - goal).length());
-    let closure_held = unexcused_uncaged == 0 && closure.soundness_violations == 0;
-    let exit_code = if outcome == Outcome::GoalReached && closure_held {
-        0
-    } else {
-        1
-    };
-    let report = Report {
+    let end = RunEnd {
         outcome,
-        exit_code,
-        reason: if outcome == Outcome::GoalReached && !closure_held {
-            format!(
-                "{reason}, but closure was not held throughout ({unexcused_uncaged} uncaged ticks, {} soundness violations)",
-                closure.soundness_violations
-            )
-        } else {
-            reason
-        },
+        reason,
         run_id,
         mode,
         wall_time_s: start.elapsed().as_secs_f64(),
-        sim_time_s: latest_world.map_or(0.0, |w| w.sim_time_ns as f64 / 1e9),
-        time_to_goal_s: time_to_goal,
-        final_distance_to_goal_m: final_distance,
-        closure,
-        agents,
-        latency: LatencyStats {
-            truth_to_control_us: percentiles_us(&latency),
-            samples: latency.len(),
-            measured_at: if lockstep_mode {
-                "not measured: lockstep runs on simulated time".to_string()
-            } else {
-                "the launcher's Control subscriber, polled every 2 ms (an upper bound on what world-sim sees); SafeStop commands excluded".to_string()
-            },
-        },
-        faults: fault_records,
-        processes,
+        processes: supervisor
+            .children()
+            .iter()
+            .map(|c| ProcessEntry {
+                name: c.name.clone(),
+                pid: c.pid(),
+                exit: c.exit.map_or("unknown".to_string(), |s| s.to_string()),
+            })
+            .collect(),
         leftover_shm,
-        world_sim: read_json(out.join("world-sim.json")),
-        vision_stub: None,
-        scenario: serde_json::to_value(&resolved)?,
     };
+    let agent_file = |i: usize| out.join("agents").join(format!("robot-{i}.json"));
+    let agent_files: Vec<Option<serde_json::Value>> =
+        (0..n).map(|i| read_json(&agent_file(i))).collect();
+    let world_sim = read_json(&out.join("world-sim.json"));
+    for i in 0..n {
+        if let Ok(bytes) = std::fs::read(agent_file(i)) {
+            recorder.attach(
+                &format!("agents/robot-{i}.json"),
+                "application/json",
+                &bytes,
+            )?;
+        }
+    }
+    if let Ok(bytes) = std::fs::read(out.join("world-sim.json")) {
+        recorder.attach("world-sim.json", "application/json", &bytes)?;
+    }
+    recorder.finish(last_now_ns, &end)?;
+
+    let report = monitor.report(&resolved, &end, &agent_files, world_sim)?;
+    write_outputs(&out, &resolved, &report, monitor.trace())?;
+    if !quiet {
+        print_summary(&report, &out);
+    }
+    Ok(report.exit_code)
+}
+
+fn read_json(path: &Path) -> Option<serde_json::Value> {
+    std::fs::read_to_string(path)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+}
+
+/// Writes report.json, trace.csv and the plots into `out`.
+pub fn write_outputs(
+    out: &Path,
+    resolved: &ResolvedScenario,
+    report: &Report,
+    trace: &[TraceRow],
+) -> anyhow::Result<()> {
     report.write(&out.join("report.json"))?;
-    write_trace(&out.join("trace.csv"), n, &trace)?;
+    write_trace(&out.join("trace.csv"), resolved.robot_count(), trace)?;
+    let object = resolved.object_polygon();
     if let Err(e) =
-        crate::plots::trajectory_svg(&out.join("trajectory.svg"), &resolved, &object, &trace)
+        crate::plots::trajectory_svg(&out.join("trajectory.svg"), resolved, &object, trace)
     {
         tracing::warn!("cannot draw trajectory.svg: {e}");
     }
     if let Err(e) = crate::plots::loops_svg(&out.join("loops.svg"), &report.agents) {
         tracing::warn!("cannot draw loops.svg: {e}");
     }
-    if !quiet {
-        print_summary(&report, &out);
+    Ok(())
+}
+
+/// `caging report`: rebuilds report.json, trace.csv and the plots of a run from its
+/// recording, by feeding the launcher's observations back through the same monitor.
+pub fn report_from_recording(recording_path: &Path, out: &Path) -> anyhow::Result<Report> {
+    let recording = Recording::read(recording_path)?;
+    let toml = recording
+        .attachments
+        .get("scenario.toml")
+        .with_context(|| {
+            format!(
+                "{}: no scenario.toml attachment (not a caging recording?)",
+                recording_path.display()
+            )
+        })?;
+    let toml = String::from_utf8_lossy(toml);
+    let resolved = Scenario::from_toml(&toml, "the recording's scenario.toml")
+        .and_then(|s| s.resolve())
+        .with_context(|| format!("{}: its scenario", recording_path.display()))?;
+    let faults = recording.faults()?;
+    let mut end = None;
+    let mode = recording
+        .messages
+        .iter()
+        .find_map(|m| match m {
+            Recorded::End(e) => Some(e.mode),
+            _ => None,
+        })
+        .with_context(|| {
+            format!(
+                "{}: the run's end was not recorded (the launcher was killed?)",
+                recording_path.display()
+            )
+        })?;
+    let mut monitor = Monitor::new(&resolved, &faults, mode);
+    for message in &recording.messages {
+        match message {
+            Recorded::Look(Look::Begin { now_ns }) => monitor.begin_look(*now_ns),
+            Recorded::Look(Look::FaultInjected { fault, .. }) => monitor.fault_injected(*fault),
+            Recorded::Look(Look::End { running }) => monitor.end_look(running),
+            Recorded::World(w) => monitor.world(w),
+            Recorded::Status(s) => monitor.status(s),
+            Recorded::Control(c) => monitor.control(c),
+            Recorded::Estimate(_) => {}
+            Recorded::End(e) => end = Some(e.clone()),
+        }
     }
-    Ok(exit_code)
+    let end = end.expect("found above");
+    let n = resolved.robot_count();
+    let agent_files: Vec<Option<serde_json::Value>> = (0..n)
+        .map(|i| recording.attachment_json(&format!("agents/robot-{i}.json")))
+        .collect();
+    let report = monitor.report(
+        &resolved,
+        &end,
+        &agent_files,
+        recording.attachment_json("world-sim.json"),
+    )?;
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    write_outputs(out, &resolved, &report, monitor.trace())?;
+    Ok(report)
 }
 
 fn print_summary(report: &Report, out: &Path) {

@@ -44,7 +44,11 @@ struct Qos {
     max_publishers: usize,
     max_subscribers: usize,
     max_nodes: usize,
+    /// What a loop's subscriber buffers: it reads the newest sample.
     buffer: usize,
+    /// What a recording subscriber buffers (the service's maximum): it must miss nothing
+    /// while it is busy writing.
+    max_buffer: usize,
 }
 
 fn qos(topic: Topic) -> Qos {
@@ -55,12 +59,14 @@ fn qos(topic: Topic) -> Qos {
             max_subscribers: 8,
             max_nodes: 16,
             buffer: 4,
+            max_buffer: 64,
         },
         Topic::Estimate(_) | Topic::Control(_) => Qos {
             max_publishers: 2,
             max_subscribers: 6,
             max_nodes: 12,
             buffer: 4,
+            max_buffer: 16,
         },
         // Every agent publishes and every agent (plus launcher and tools) subscribes.
         Topic::Status => Qos {
@@ -68,6 +74,7 @@ fn qos(topic: Topic) -> Qos {
             max_subscribers: MAX_ROBOTS + 6,
             max_nodes: MAX_ROBOTS + 8,
             buffer: 4,
+            max_buffer: 16,
         },
         // Lockstep: nothing may be dropped. The agents' service carries one ack per agent per
         // tick (plus their startup READYs); the others one per tick.
@@ -76,12 +83,14 @@ fn qos(topic: Topic) -> Qos {
             max_subscribers: 4,
             max_nodes: MAX_ROBOTS + 8,
             buffer: 2 * MAX_ROBOTS,
+            max_buffer: 2 * MAX_ROBOTS,
         },
         Topic::Lockstep(_) => Qos {
             max_publishers: 2,
             max_subscribers: MAX_ROBOTS + 4,
             max_nodes: MAX_ROBOTS + 8,
             buffer: 16,
+            max_buffer: 16,
         },
     }
 }
@@ -128,7 +137,7 @@ fn open_service<T: Sample>(
         .max_publishers(q.max_publishers)
         .max_subscribers(q.max_subscribers)
         .max_nodes(q.max_nodes)
-        .subscriber_max_buffer_size(q.buffer)
+        .subscriber_max_buffer_size(q.max_buffer)
         .history_size(0)
         .enable_safe_overflow(true)
         .open_or_create()
@@ -186,15 +195,37 @@ pub struct Subscriber<T: Sample> {
 }
 
 impl<T: Sample> Subscriber<T> {
+    /// A subscriber for a loop that reads the newest samples (a short buffer).
     pub fn create(
         node: &IpcNode,
         namespace: &RunNamespace,
         topic: Topic,
         limits: Limits,
     ) -> Result<Self, PortError> {
+        Self::with_buffer(node, namespace, topic, limits, qos(topic).buffer)
+    }
+
+    /// A subscriber that records: the longest buffer the topic allows.
+    pub fn create_recording(
+        node: &IpcNode,
+        namespace: &RunNamespace,
+        topic: Topic,
+        limits: Limits,
+    ) -> Result<Self, PortError> {
+        Self::with_buffer(node, namespace, topic, limits, qos(topic).max_buffer)
+    }
+
+    fn with_buffer(
+        node: &IpcNode,
+        namespace: &RunNamespace,
+        topic: Topic,
+        limits: Limits,
+        buffer: usize,
+    ) -> Result<Self, PortError> {
         let service = open_service::<T>(node, namespace, topic)?;
         let inner = service
             .subscriber_builder()
+            .buffer_size(buffer)
             .create()
             .map_err(|e| PortError::Port {
                 port: "subscriber",

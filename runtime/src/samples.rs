@@ -9,10 +9,11 @@ use glam::DVec2;
 use iceoryx2::prelude::ZeroCopySend;
 
 pub use caging_core::MAX_ROBOTS;
+use serde::{Deserialize, Serialize};
 
 /// A planar pose: position in metres, heading in radians.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("caging::Pose2")]
 pub struct Pose2 {
     pub x: f64,
@@ -46,7 +47,7 @@ impl Pose2 {
 
 /// A planar velocity: linear in m/s, angular in rad/s.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("caging::Twist2")]
 pub struct Twist2 {
     pub vx: f64,
@@ -238,7 +239,7 @@ impl Control {
 
 /// Loop statistics an agent reports with every status.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("caging::LoopStats")]
 pub struct LoopStats {
     pub cycles: u64,

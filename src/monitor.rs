@@ -1,0 +1,585 @@
+//! The launcher's analysis of a run: the truth monitor, closure statistics, the trace, fault
+//! detection and re-caging, and the report built from them.
+//!
+//! It is a pure function of what the launcher observed, fed in "looks": [`Monitor::begin_look`],
+//! then the faults injected, world states, statuses and controls received, then
+//! [`Monitor::end_look`]. A live run feeds it from its subscribers; `caging report` feeds it
+//! the same observations from the run's recording, so both give the same report.
+
+use caging_core::{ConvexPolygon, Mode, Pose};
+use caging_runtime::rt_loop::{Percentiles, percentiles_us};
+use caging_runtime::scenario::DeadRobotPolicy;
+use caging_runtime::{AgentStatus, Control, ResolvedScenario, WorldState};
+use glam::DVec2;
+use serde::{Deserialize, Serialize};
+
+use crate::faults::{FaultKind, FaultSpec};
+use crate::report::{
+    AgentEntry, ClosureStats, FaultRecord, LatencyStats, Outcome, ProcessEntry, Report, TraceRobot,
+    TraceRow,
+};
+use crate::run::RunMode;
+
+/// Truth is monitored, and the trace written, on every this-many-th physics tick at most
+/// (100 Hz at the default 1 kHz world).
+pub const TRACE_HZ: f64 = 100.0;
+
+/// Penetration the physics engine allows at a contact (world-sim measured < 1 mm when robots
+/// squeeze the object). The truth monitor counts a robot touching the object as contact, not
+/// as the object sitting inside that robot's C-obstacle.
+const CONTACT_TOLERANCE_M: f64 = 0.003;
+
+pub fn monitor_every(resolved: &ResolvedScenario) -> u64 {
+    ((resolved.scenario.world.rate_hz / TRACE_HZ).round() as u64).max(1)
+}
+
+pub fn robot_index(name: &str) -> Option<usize> {
+    name.strip_prefix("robot-").and_then(|i| i.parse().ok())
+}
+
+/// How a run ended, as the launcher saw it: everything in the report the monitor cannot know.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunEnd {
+    pub outcome: Outcome,
+    pub reason: String,
+    pub run_id: String,
+    pub mode: RunMode,
+    pub wall_time_s: f64,
+    pub processes: Vec<ProcessEntry>,
+    pub leftover_shm: Vec<String>,
+}
+
+/// Per fault, what the monitor learns as the run goes.
+struct FaultState {
+    spec: FaultSpec,
+    injected_ns: Option<u64>,
+    observers: Vec<usize>,
+    detected_ns: Vec<Option<u64>>,
+    recaged_ns: Option<u64>,
+    caged_throughout: bool,
+    object_at_injection: Option<DVec2>,
+    max_moved: f64,
+    truth_recaged: bool,
+}
+
+/// The footprint outline eroded by at least `by` on every side: scaled about its centroid by
+/// 1 − by/h_min, which moves each edge (at distance h ≥ h_min) inward by (by/h_min)·h ≥ by.
+fn eroded(outline: &[DVec2], by: f64) -> Vec<DVec2> {
+    let centroid = outline.iter().copied().sum::<DVec2>() / outline.len() as f64;
+    let h_min = (0..outline.len())
+        .map(|k| {
+            let (a, b) = (outline[k], outline[(k + 1) % outline.len()]);
+            let edge = (b - a).normalize_or_zero();
+            edge.perp_dot(centroid - a).abs()
+        })
+        .fold(f64::INFINITY, f64::min);
+    let scale = (1.0 - by / h_min).max(0.5);
+    outline
+        .iter()
+        .map(|v| centroid + (*v - centroid) * scale)
+        .collect()
+}
+
+/// World-frame footprints of every robot body present, for the truth monitor.
+fn footprints(world: &WorldState, outline: &[DVec2]) -> Vec<Vec<DVec2>> {
+    world
+        .robots()
+        .iter()
+        .filter(|r| r.present == 1)
+        .map(|r| {
+            let rot = DVec2::from_angle(r.pose.theta);
+            outline
+                .iter()
+                .map(|v| r.pose.position() + rot.rotate(*v))
+                .collect()
+        })
+        .collect()
+}
+
+pub struct Monitor {
+    n: usize,
+    lockstep: bool,
+    remove_dead: bool,
+    object: ConvexPolygon,
+    outline: Vec<DVec2>,
+    goal: DVec2,
+    monitor_every: u64,
+    statuses: Vec<Option<AgentStatus>>,
+    latency: hdrhistogram::Histogram<u64>,
+    trace: Vec<TraceRow>,
+    closure: ClosureStats,
+    claimed_ticks: u64,
+    caged_ticks: u64,
+    ticks_since_first: u64,
+    caged_since_first: u64,
+    unexcused_uncaged: u64,
+    uncaged_since_s: Option<f64>,
+    latest_world: Option<WorldState>,
+    time_to_goal: Option<f64>,
+    faults: Vec<FaultState>,
+    /// This look's state: its time and the monitored world states received.
+    now_ns: u64,
+    worlds: Vec<WorldState>,
+}
+
+impl Monitor {
+    pub fn new(resolved: &ResolvedScenario, faults: &[FaultSpec], mode: RunMode) -> Self {
+        let n = resolved.robot_count();
+        let monitor_every = monitor_every(resolved);
+        let outline = eroded(
+            &resolved
+                .robot_footprint_vertices
+                .iter()
+                .map(|v| DVec2::new(v[0], v[1]))
+                .collect::<Vec<_>>(),
+            CONTACT_TOLERANCE_M,
+        );
+        Self {
+            n,
+            lockstep: mode == RunMode::Lockstep,
+            remove_dead: resolved.scenario.world.dead_robot == DeadRobotPolicy::Remove,
+            object: resolved.object_polygon(),
+            outline,
+            goal: resolved.goal(),
+            monitor_every,
+            statuses: vec![None; n],
+            latency: hdrhistogram::Histogram::new_with_bounds(1, 60_000_000_000, 3)
+                .expect("static histogram bounds are valid"),
+            trace: Vec::new(),
+            closure: ClosureStats {
+                monitor_every_ticks: monitor_every,
+                ..ClosureStats::default()
+            },
+            claimed_ticks: 0,
+            caged_ticks: 0,
+            ticks_since_first: 0,
+            caged_since_first: 0,
+            unexcused_uncaged: 0,
+            uncaged_since_s: None,
+            latest_world: None,
+            time_to_goal: None,
+            faults: faults
+                .iter()
+                .map(|f| FaultState {
+                    spec: f.clone(),
+                    injected_ns: None,
+                    observers: Vec::new(),
+                    detected_ns: Vec::new(),
+                    recaged_ns: None,
+                    caged_throughout: true,
+                    object_at_injection: None,
+                    max_moved: 0.0,
+                    truth_recaged: false,
+                })
+                .collect(),
+            now_ns: 0,
+            worlds: Vec::new(),
+        }
+    }
+
+    pub fn statuses(&self) -> &[Option<AgentStatus>] {
+        &self.statuses
+    }
+
+    pub fn latest_world(&self) -> Option<WorldState> {
+        self.latest_world
+    }
+
+    pub fn trace(&self) -> &[TraceRow] {
+        &self.trace
+    }
+
+    /// Is the world state of this tick one the monitor checks?
+    pub fn monitors(&self, tick: u64) -> bool {
+        tick.is_multiple_of(self.monitor_every)
+    }
+
+    /// The sim time since which the object has been uncaged after first closure, if it is.
+    pub fn uncaged_since_s(&self) -> Option<f64> {
+        self.uncaged_since_s
+    }
+
+    /// `Some(reason)` once the object reached the goal.
+    pub fn goal_reached(&self) -> Option<f64> {
+        self.time_to_goal
+    }
+
+    /// Have the observers of every fault on `target` shown it?
+    pub fn all_detected(&self, target: &str) -> bool {
+        self.faults
+            .iter()
+            .filter(|f| f.spec.target == target)
+            .all(|f| f.detected_ns.iter().all(|d| d.is_some()))
+    }
+
+    pub fn begin_look(&mut self, now_ns: u64) {
+        self.now_ns = now_ns;
+        self.worlds.clear();
+    }
+
+    /// Fault `k` was injected now: its observers are the victim's ring neighbours as their
+    /// statuses last said (or everyone).
+    pub fn fault_injected(&mut self, k: usize) {
+        let statuses = &self.statuses;
+        let n = self.n;
+        let latest = self.latest_world;
+        let Some(state) = self.faults.get_mut(k) else {
+            return;
+        };
+        state.injected_ns = Some(self.now_ns);
+        state.object_at_injection = latest.map(|w| w.object_pose.position());
+        state.observers = match robot_index(&state.spec.target) {
+            Some(victim) if state.spec.kind != FaultKind::Corrupt => {
+                let neighbours: Vec<usize> = statuses
+                    .iter()
+                    .flatten()
+                    .filter(|s| {
+                        s.left_neighbour == victim as i32 || s.right_neighbour == victim as i32
+                    })
+                    .map(|s| s.robot_id as usize)
+                    .filter(|&i| i != victim)
+                    .collect();
+                if neighbours.is_empty() {
+                    (0..n).filter(|&i| i != victim).collect()
+                } else {
+                    neighbours
+                }
+            }
+            Some(victim) => vec![victim],
+            None => (0..n).collect(),
+        };
+        state.detected_ns = vec![None; state.observers.len()];
+    }
+
+    pub fn world(&mut self, w: &WorldState) {
+        if self.monitors(w.tick) {
+            self.worlds.push(*w);
+        }
+        self.latest_world = Some(*w);
+    }
+
+    pub fn status(&mut self, s: &AgentStatus) {
+        let i = s.robot_id as usize;
+        if i >= self.n {
+            return;
+        }
+        if self.statuses[i].is_none_or(|old| old.stamp_ns <= s.stamp_ns) {
+            self.statuses[i] = Some(*s);
+        }
+        for f in self.faults.iter_mut() {
+            let Some(injected) = f.injected_ns else {
+                continue;
+            };
+            if s.stamp_ns < injected {
+                continue;
+            }
+            for (o, observer) in f.observers.iter().enumerate() {
+                if *observer != i || f.detected_ns[o].is_some() {
+                    continue;
+                }
+                let shown = match (f.spec.kind, robot_index(&f.spec.target)) {
+                    (FaultKind::Corrupt, _) => s.inputs_valid == 0,
+                    (_, Some(victim)) => s.alive_view.get(victim).is_some_and(|a| *a == 0),
+                    (_, None) => s.mode == Mode::SafeStop as u8,
+                };
+                if shown {
+                    f.detected_ns[o] = Some(s.stamp_ns);
+                }
+            }
+        }
+    }
+
+    pub fn control(&mut self, c: &Control) {
+        // A SafeStop command answers no fresh estimate: its age is not pipeline latency.
+        // Lockstep stamps are simulated time: no latency to measure.
+        if !self.lockstep && c.truth_stamp_ns != 0 && c.mode != Mode::SafeStop as u8 {
+            self.latency
+                .saturating_record(self.now_ns.saturating_sub(c.truth_stamp_ns).max(1));
+        }
+    }
+
+    /// Checks the truth of the monitored world states of this look. `running[i]`: agent i's
+    /// process runs (not dead, not stopped).
+    pub fn end_look(&mut self, running: &[bool]) {
+        let worlds = std::mem::take(&mut self.worlds);
+        for w in &worlds {
+            self.check_truth(w, running);
+        }
+        self.worlds = worlds;
+    }
+
+    fn check_truth(&mut self, w: &WorldState, running: &[bool]) {
+        let n = self.n;
+        let t = w.sim_time_ns as f64 / 1e9;
+        let caged = caging_core::truth::object_caged_footprints(
+            &self.object,
+            Pose::new(w.object_pose.position(), w.object_pose.theta),
+            &footprints(w, &self.outline),
+        );
+        let live: Vec<usize> = (0..n)
+            .filter(|&i| running.get(i).copied().unwrap_or(false))
+            .collect();
+        let team_claims = live.len() >= 3
+            && live
+                .iter()
+                .all(|&i| self.statuses[i].is_some_and(|s| s.closure_claimed == 1));
+        let closure = &mut self.closure;
+        closure.monitored_ticks += 1;
+        self.claimed_ticks += u64::from(team_claims);
+        self.caged_ticks += u64::from(caged);
+        if team_claims && closure.first_established_s.is_none() {
+            closure.first_established_s = Some(t);
+        }
+        if team_claims && !caged {
+            closure.soundness_violations += 1;
+            if closure.violation_times_s.len() < 20 {
+                closure.violation_times_s.push(t);
+            }
+        }
+        // With `dead_robot = "remove"` a killed robot's body leaves the cage: the object may
+        // be uncaged until the survivors re-close (the report says how far it moved).
+        let excused = self.remove_dead
+            && self.faults.iter().any(|f| {
+                f.injected_ns.is_some() && !f.truth_recaged && f.spec.kind == FaultKind::Kill
+            });
+        if closure.first_established_s.is_some() && self.time_to_goal.is_none() {
+            self.ticks_since_first += 1;
+            self.caged_since_first += u64::from(caged);
+            if !caged && !excused {
+                self.unexcused_uncaged += 1;
+            }
+            if caged {
+                self.uncaged_since_s = None;
+            } else if self.uncaged_since_s.is_none() {
+                self.uncaged_since_s = Some(t);
+            }
+        }
+        let now_ns = self.now_ns;
+        for f in self.faults.iter_mut() {
+            let Some(injected) = f.injected_ns else {
+                continue;
+            };
+            if !caged {
+                f.caged_throughout = false;
+            }
+            if !f.truth_recaged {
+                if let Some(p0) = f.object_at_injection {
+                    f.max_moved = f.max_moved.max((w.object_pose.position() - p0).length());
+                }
+                if caged && team_claims {
+                    f.truth_recaged = true;
+                }
+            }
+            if f.recaged_ns.is_none() && team_claims {
+                let resumed = match f.spec.kind {
+                    FaultKind::Kill => true,
+                    _ => now_ns >= injected + (f.spec.duration_s.unwrap_or(0.0) * 1e9) as u64,
+                };
+                let victim_back = match (f.spec.kind, robot_index(&f.spec.target)) {
+                    (FaultKind::Kill, _) | (_, None) => true,
+                    (_, Some(v)) => self
+                        .statuses
+                        .get(v)
+                        .copied()
+                        .flatten()
+                        .is_some_and(|s| s.closure_claimed == 1 && s.stamp_ns > injected),
+                };
+                let all_detected = f.detected_ns.iter().all(|d| d.is_some());
+                if resumed && victim_back && all_detected {
+                    f.recaged_ns = Some(now_ns);
+                }
+            }
+        }
+        let statuses = &self.statuses;
+        self.trace.push(TraceRow {
+            t,
+            object: [w.object_pose.x, w.object_pose.y, w.object_pose.theta],
+            robots: (0..n)
+                .map(|i| {
+                    let r = w.robots[i];
+                    let s = statuses[i];
+                    TraceRobot {
+                        pose: [r.pose.x, r.pose.y, r.pose.theta],
+                        alive: r.alive == 1,
+                        mode: s
+                            .and_then(|s| Mode::from_u8(s.mode))
+                            .map_or("Approach", |m| m.as_str()),
+                        closed: s.is_some_and(|s| s.closure_claimed == 1),
+                    }
+                })
+                .collect(),
+            caged,
+        });
+        if w.object_at_goal == 1 && self.time_to_goal.is_none() {
+            self.time_to_goal = Some(t);
+        }
+    }
+
+    /// One progress line for the terminal.
+    pub fn progress_line(&self, running: &[bool]) -> Option<String> {
+        let w = self.latest_world?;
+        let modes: Vec<String> = (0..self.n)
+            .map(|i| {
+                let mode = self.statuses[i]
+                    .and_then(|s| Mode::from_u8(s.mode))
+                    .map_or("-", |m| m.as_str());
+                if running.get(i).copied().unwrap_or(false) {
+                    format!("r{i}:{mode}")
+                } else {
+                    format!("r{i}:dead")
+                }
+            })
+            .collect();
+        let monitored = self.closure.monitored_ticks.max(1) as f64;
+        Some(format!(
+            "caging: t={:5.1}s  goal {:.2} m  closure claimed {:>3.0}% true {:>3.0}%  {}",
+            w.sim_time_ns as f64 / 1e9,
+            (w.object_pose.position() - self.goal).length(),
+            100.0 * self.claimed_ticks as f64 / monitored,
+            100.0 * self.caged_ticks as f64 / monitored,
+            modes.join(" ")
+        ))
+    }
+
+    /// The report. `agent_files[i]` is what agent i wrote at exit (its `--stats-out` JSON).
+    pub fn report(
+        &self,
+        resolved: &ResolvedScenario,
+        end: &RunEnd,
+        agent_files: &[Option<serde_json::Value>],
+        world_sim: Option<serde_json::Value>,
+    ) -> anyhow::Result<Report> {
+        let mut closure = self.closure.clone();
+        let monitored = closure.monitored_ticks.max(1) as f64;
+        closure.claimed_fraction = self.claimed_ticks as f64 / monitored;
+        closure.true_fraction = self.caged_ticks as f64 / monitored;
+        closure.true_fraction_since_first = if self.ticks_since_first > 0 {
+            self.caged_since_first as f64 / self.ticks_since_first as f64
+        } else {
+            0.0
+        };
+        let agents = (0..self.n)
+            .map(|i| {
+                agent_entry(
+                    resolved,
+                    i,
+                    agent_files.get(i).cloned().flatten(),
+                    self.statuses[i],
+                )
+            })
+            .collect();
+        let faults = self.faults.iter().map(fault_record).collect();
+        let closure_held = self.unexcused_uncaged == 0 && closure.soundness_violations == 0;
+        let exit_code = i32::from(!(end.outcome == Outcome::GoalReached && closure_held));
+        let reason = if end.outcome == Outcome::GoalReached && !closure_held {
+            format!(
+                "{}, but closure was not held throughout ({} uncaged ticks, {} soundness violations)",
+                end.reason, self.unexcused_uncaged, closure.soundness_violations
+            )
+        } else {
+            end.reason.clone()
+        };
+        Ok(Report {
+            outcome: end.outcome,
+            exit_code,
+            reason,
+            run_id: end.run_id.clone(),
+            mode: end.mode,
+            wall_time_s: end.wall_time_s,
+            sim_time_s: self
+                .latest_world
+                .map_or(0.0, |w| w.sim_time_ns as f64 / 1e9),
+            time_to_goal_s: self.time_to_goal,
+            final_distance_to_goal_m: self.latest_world.map_or(f64::NAN, |w| {
+                (w.object_pose.position() - self.goal).length()
+            }),
+            closure,
+            agents,
+            latency: LatencyStats {
+                truth_to_control_us: percentiles_us(&self.latency),
+                samples: self.latency.len(),
+                measured_at: if self.lockstep {
+                    "not measured: lockstep runs on simulated time".to_string()
+                } else {
+                    "the launcher's Control subscriber, polled every 2 ms (an upper bound on what world-sim sees); SafeStop commands excluded".to_string()
+                },
+            },
+            faults,
+            processes: end.processes.clone(),
+            leftover_shm: end.leftover_shm.clone(),
+            world_sim,
+            vision_stub: None,
+            scenario: serde_json::to_value(resolved)?,
+        })
+    }
+}
+
+fn agent_entry(
+    resolved: &ResolvedScenario,
+    i: usize,
+    file: Option<serde_json::Value>,
+    last: Option<AgentStatus>,
+) -> AgentEntry {
+    let timing = resolved.agent_timing[i];
+    let mut entry = AgentEntry {
+        name: format!("robot-{i}"),
+        period_ms: timing.period_ms,
+        budget_ms: timing.budget_ms,
+        final_mode: last
+            .and_then(|s| Mode::from_u8(s.mode))
+            .map_or("-", |m| m.as_str())
+            .to_string(),
+        ..AgentEntry::default()
+    };
+    if let Some(v) = file {
+        let summary = &v["loop_summary"];
+        let p = |key: &str| Percentiles {
+            p50: summary[key]["p50"].as_f64().unwrap_or(0.0),
+            p99: summary[key]["p99"].as_f64().unwrap_or(0.0),
+            max: summary[key]["max"].as_f64().unwrap_or(0.0),
+        };
+        entry.cycles = summary["cycles"].as_u64().unwrap_or(0);
+        entry.overruns = summary["overruns"].as_u64().unwrap_or(0);
+        entry.compute_us = p("compute_us");
+        entry.wake_late_us = p("wake_late_us");
+        entry.rejected_samples = v["rejected_estimates"].as_u64().unwrap_or(0)
+            + v["rejected_statuses"].as_u64().unwrap_or(0);
+        entry.source = "stats_file".to_string();
+        entry.histograms = serde_json::from_value(v["histograms"].clone()).unwrap_or_default();
+    } else if let Some(s) = last {
+        entry.cycles = s.loop_stats.cycles;
+        entry.overruns = s.loop_stats.overruns;
+        entry.compute_us.max = s.loop_stats.compute_ns_max as f64 / 1e3;
+        entry.wake_late_us.max = s.loop_stats.wake_late_ns_max as f64 / 1e3;
+        entry.rejected_samples = s.loop_stats.rejected_samples;
+        entry.source = "last_status".to_string();
+    }
+    entry
+}
+
+fn fault_record(f: &FaultState) -> FaultRecord {
+    let injected = f.injected_ns.unwrap_or(0);
+    FaultRecord {
+        kind: f.spec.kind,
+        target: f.spec.target.clone(),
+        at_s: f.spec.at_s,
+        duration_s: f.spec.duration_s,
+        detected_after_ms: if f.injected_ns.is_some()
+            && !f.detected_ns.is_empty()
+            && f.detected_ns.iter().all(|d| d.is_some())
+        {
+            f.detected_ns
+                .iter()
+                .flatten()
+                .map(|d| d.saturating_sub(injected) as f64 / 1e6)
+                .reduce(f64::max)
+        } else {
+            None
+        },
+        recaged_after_s: f
+            .recaged_ns
+            .map(|r| r.saturating_sub(injected) as f64 / 1e9),
+        caged_throughout: f.injected_ns.is_some() && f.caged_throughout,
+        object_moved_before_recaged_m: f.injected_ns.map(|_| f.max_moved),
+    }
+}

@@ -1,0 +1,639 @@
+//! `run.mcap`: every sample the launcher received, as JSON messages with JSON schemas that
+//! Foxglove and the other MCAP tools display, plus Foxglove poses for the 3D panel, and the
+//! launcher's own observations so that `caging report` can rebuild the report from the file.
+//!
+//! Channels (log time: the sample's own stamp, from the run's start; simulated time in
+//! lockstep):
+//! - `/world_state`: ground truth, every tick received;
+//! - `/estimate/robot-<i>`, `/control/robot-<i>`, `/status/robot-<i>`;
+//! - `/object_pose` (`foxglove.PoseInFrame`) and `/robot_poses` (`foxglove.PosesInFrame`) on
+//!   the monitored ticks, in frame `world`;
+//! - `/launcher/look`: when the launcher looked, what it injected, which agents ran;
+//! - `/launcher/end`: how the run ended.
+//!
+//! Attachments: `scenario.toml` (the resolved scenario), `faults.json`, `world-sim.json` and
+//! `agents/robot-<i>.json` (what the processes wrote at exit).
+
+use std::collections::BTreeMap;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use caging_runtime::{
+    AgentStatus, Control, Estimate, LoopStats, MAX_ROBOTS, Pose2, RobotTruth, Twist2, WorldState,
+};
+use serde::{Deserialize, Serialize};
+
+use crate::faults::FaultSpec;
+use crate::monitor::RunEnd;
+
+/// What the launcher did or saw outside the samples, in order.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Look {
+    /// A look begins at `now_ns` (the clock the run's stamps use).
+    Begin { now_ns: u64 },
+    /// Fault number `fault` (in `faults.json`) was injected.
+    FaultInjected { fault: usize, target: String },
+    /// The look ends; `running[i]`: agent i's process was running and not stopped.
+    End { running: Vec<bool> },
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct WorldMsg {
+    tick: u64,
+    sim_time_ns: u64,
+    truth_stamp_ns: u64,
+    object_pose: Pose2,
+    object_twist: Twist2,
+    object_at_goal: u8,
+    robots: Vec<RobotMsg>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct RobotMsg {
+    pose: Pose2,
+    twist: Twist2,
+    alive: u8,
+    present: u8,
+}
+
+impl From<&WorldState> for WorldMsg {
+    fn from(w: &WorldState) -> Self {
+        Self {
+            tick: w.tick,
+            sim_time_ns: w.sim_time_ns,
+            truth_stamp_ns: w.truth_stamp_ns,
+            object_pose: w.object_pose,
+            object_twist: w.object_twist,
+            object_at_goal: w.object_at_goal,
+            robots: w
+                .robots()
+                .iter()
+                .map(|r| RobotMsg {
+                    pose: r.pose,
+                    twist: r.twist,
+                    alive: r.alive,
+                    present: r.present,
+                })
+                .collect(),
+        }
+    }
+}
+
+impl WorldMsg {
+    fn to_sample(&self) -> anyhow::Result<WorldState> {
+        if self.robots.len() > MAX_ROBOTS {
+            bail!(
+                "a world state with {} robots (at most {MAX_ROBOTS})",
+                self.robots.len()
+            );
+        }
+        let mut w = WorldState::ZERO;
+        w.tick = self.tick;
+        w.sim_time_ns = self.sim_time_ns;
+        w.truth_stamp_ns = self.truth_stamp_ns;
+        w.object_pose = self.object_pose;
+        w.object_twist = self.object_twist;
+        w.object_at_goal = self.object_at_goal;
+        w.robot_count = self.robots.len() as u32;
+        for (slot, r) in w.robots.iter_mut().zip(&self.robots) {
+            *slot = RobotTruth {
+                pose: r.pose,
+                twist: r.twist,
+                alive: r.alive,
+                present: r.present,
+                ..RobotTruth::ZERO
+            };
+        }
+        Ok(w)
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct EstimateMsg {
+    sequence: u64,
+    truth_tick: u64,
+    truth_stamp_ns: u64,
+    publish_stamp_ns: u64,
+    robot_id: u32,
+    own_pose: Pose2,
+    own_valid: u8,
+    object_pose: Pose2,
+    object_valid: u8,
+    object_theta_bound: f64,
+    teammates: Vec<Pose2>,
+    teammate_valid: Vec<u8>,
+}
+
+impl From<&Estimate> for EstimateMsg {
+    fn from(e: &Estimate) -> Self {
+        let n = (e.robot_count as usize).min(MAX_ROBOTS);
+        Self {
+            sequence: e.sequence,
+            truth_tick: e.truth_tick,
+            truth_stamp_ns: e.truth_stamp_ns,
+            publish_stamp_ns: e.publish_stamp_ns,
+            robot_id: e.robot_id,
+            own_pose: e.own_pose,
+            own_valid: e.own_valid,
+            object_pose: e.object_pose,
+            object_valid: e.object_valid,
+            object_theta_bound: e.object_theta_bound,
+            teammates: e.teammates[..n].to_vec(),
+            teammate_valid: e.teammate_valid[..n].to_vec(),
+        }
+    }
+}
+
+/// Controls and statuses are recorded as they are (their fields are all plain numbers).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct ControlMsg {
+    sequence: u64,
+    estimate_sequence: u64,
+    truth_stamp_ns: u64,
+    truth_tick: u64,
+    publish_stamp_ns: u64,
+    robot_id: u32,
+    mode: u8,
+    drive: u8,
+    command: Twist2,
+}
+
+impl From<&Control> for ControlMsg {
+    fn from(c: &Control) -> Self {
+        Self {
+            sequence: c.sequence,
+            estimate_sequence: c.estimate_sequence,
+            truth_stamp_ns: c.truth_stamp_ns,
+            truth_tick: c.truth_tick,
+            publish_stamp_ns: c.publish_stamp_ns,
+            robot_id: c.robot_id,
+            mode: c.mode,
+            drive: c.drive,
+            command: c.command,
+        }
+    }
+}
+
+impl ControlMsg {
+    fn to_sample(&self) -> Control {
+        Control {
+            sequence: self.sequence,
+            estimate_sequence: self.estimate_sequence,
+            truth_stamp_ns: self.truth_stamp_ns,
+            truth_tick: self.truth_tick,
+            publish_stamp_ns: self.publish_stamp_ns,
+            robot_id: self.robot_id,
+            mode: self.mode,
+            drive: self.drive,
+            _reserved: [0; 2],
+            command: self.command,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct StatusMsg {
+    sequence: u64,
+    stamp_ns: u64,
+    estimate_sequence: u64,
+    truth_tick: u64,
+    robot_id: u32,
+    mode: u8,
+    /// The mode's name, for reading the recording.
+    mode_name: String,
+    closure_claimed: u8,
+    inputs_valid: u8,
+    left_neighbour: i32,
+    right_neighbour: i32,
+    margin_left: f64,
+    margin_right: f64,
+    winding_margin: f64,
+    loop_stats: LoopStats,
+    alive_view: Vec<u8>,
+}
+
+impl StatusMsg {
+    fn new(s: &AgentStatus, robot_count: usize) -> Self {
+        Self {
+            sequence: s.sequence,
+            stamp_ns: s.stamp_ns,
+            estimate_sequence: s.estimate_sequence,
+            truth_tick: s.truth_tick,
+            robot_id: s.robot_id,
+            mode: s.mode,
+            mode_name: caging_core::Mode::from_u8(s.mode)
+                .map_or("unknown", |m| m.as_str())
+                .to_string(),
+            closure_claimed: s.closure_claimed,
+            inputs_valid: s.inputs_valid,
+            left_neighbour: s.left_neighbour,
+            right_neighbour: s.right_neighbour,
+            margin_left: s.margin_left,
+            margin_right: s.margin_right,
+            winding_margin: s.winding_margin,
+            loop_stats: s.loop_stats,
+            alive_view: s.alive_view[..robot_count.min(MAX_ROBOTS)].to_vec(),
+        }
+    }
+
+    fn to_sample(&self) -> anyhow::Result<AgentStatus> {
+        if self.alive_view.len() > MAX_ROBOTS {
+            bail!("a status with {} alive_view entries", self.alive_view.len());
+        }
+        let mut s = AgentStatus::ZERO;
+        s.sequence = self.sequence;
+        s.stamp_ns = self.stamp_ns;
+        s.estimate_sequence = self.estimate_sequence;
+        s.truth_tick = self.truth_tick;
+        s.robot_id = self.robot_id;
+        s.mode = self.mode;
+        s.closure_claimed = self.closure_claimed;
+        s.inputs_valid = self.inputs_valid;
+        s.left_neighbour = self.left_neighbour;
+        s.right_neighbour = self.right_neighbour;
+        s.margin_left = self.margin_left;
+        s.margin_right = self.margin_right;
+        s.winding_margin = self.winding_margin;
+        s.loop_stats = self.loop_stats;
+        s.alive_view[..self.alive_view.len()].copy_from_slice(&self.alive_view);
+        Ok(s)
+    }
+}
+
+// JSON schemas (draft 2020-12 subset Foxglove reads) for the message types above.
+const POSE_SCHEMA: &str = r#"{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"theta":{"type":"number"}}}"#;
+const TWIST_SCHEMA: &str = r#"{"type":"object","properties":{"vx":{"type":"number"},"vy":{"type":"number"},"omega":{"type":"number"}}}"#;
+
+fn world_schema() -> String {
+    format!(
+        r#"{{"title":"caging.WorldState","type":"object","properties":{{"tick":{{"type":"integer"}},"sim_time_ns":{{"type":"integer"}},"truth_stamp_ns":{{"type":"integer"}},"object_pose":{POSE_SCHEMA},"object_twist":{TWIST_SCHEMA},"object_at_goal":{{"type":"integer"}},"robots":{{"type":"array","items":{{"type":"object","properties":{{"pose":{POSE_SCHEMA},"twist":{TWIST_SCHEMA},"alive":{{"type":"integer"}},"present":{{"type":"integer"}}}}}}}}}}}}"#
+    )
+}
+
+fn estimate_schema() -> String {
+    format!(
+        r#"{{"title":"caging.Estimate","type":"object","properties":{{"sequence":{{"type":"integer"}},"truth_tick":{{"type":"integer"}},"truth_stamp_ns":{{"type":"integer"}},"publish_stamp_ns":{{"type":"integer"}},"robot_id":{{"type":"integer"}},"own_pose":{POSE_SCHEMA},"own_valid":{{"type":"integer"}},"object_pose":{POSE_SCHEMA},"object_valid":{{"type":"integer"}},"object_theta_bound":{{"type":"number"}},"teammates":{{"type":"array","items":{POSE_SCHEMA}}},"teammate_valid":{{"type":"array","items":{{"type":"integer"}}}}}}}}"#
+    )
+}
+
+fn control_schema() -> String {
+    format!(
+        r#"{{"title":"caging.Control","type":"object","properties":{{"sequence":{{"type":"integer"}},"estimate_sequence":{{"type":"integer"}},"truth_stamp_ns":{{"type":"integer"}},"truth_tick":{{"type":"integer"}},"publish_stamp_ns":{{"type":"integer"}},"robot_id":{{"type":"integer"}},"mode":{{"type":"integer"}},"drive":{{"type":"integer"}},"command":{TWIST_SCHEMA}}}}}"#
+    )
+}
+
+const STATUS_SCHEMA: &str = r#"{"title":"caging.AgentStatus","type":"object","properties":{"sequence":{"type":"integer"},"stamp_ns":{"type":"integer"},"estimate_sequence":{"type":"integer"},"truth_tick":{"type":"integer"},"robot_id":{"type":"integer"},"mode":{"type":"integer"},"mode_name":{"type":"string"},"closure_claimed":{"type":"integer"},"inputs_valid":{"type":"integer"},"left_neighbour":{"type":"integer"},"right_neighbour":{"type":"integer"},"margin_left":{"type":"number"},"margin_right":{"type":"number"},"winding_margin":{"type":"number"},"loop_stats":{"type":"object"},"alive_view":{"type":"array","items":{"type":"integer"}}}}"#;
+const LOOK_SCHEMA: &str = r#"{"title":"caging.LauncherLook","type":"object","properties":{"kind":{"type":"string","enum":["begin","fault_injected","end"]},"now_ns":{"type":"integer"},"fault":{"type":"integer"},"target":{"type":"string"},"running":{"type":"array","items":{"type":"boolean"}}}}"#;
+const END_SCHEMA: &str = r#"{"title":"caging.RunEnd","type":"object","properties":{"outcome":{"type":"string"},"reason":{"type":"string"},"run_id":{"type":"string"},"mode":{"type":"string"},"wall_time_s":{"type":"number"},"processes":{"type":"array"},"leftover_shm":{"type":"array"}}}"#;
+
+// Foxglove's own schemas, JSON-encoded (https://docs.foxglove.dev/docs/visualization/message-schemas).
+const FOXGLOVE_POSE: &str = r#"{"type":"object","properties":{"position":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}},"orientation":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"w":{"type":"number"}}}}}"#;
+const FOXGLOVE_TIME: &str =
+    r#"{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}}"#;
+
+fn pose_in_frame_schema() -> String {
+    format!(
+        r#"{{"title":"foxglove.PoseInFrame","type":"object","properties":{{"timestamp":{FOXGLOVE_TIME},"frame_id":{{"type":"string"}},"pose":{FOXGLOVE_POSE}}}}}"#
+    )
+}
+
+fn poses_in_frame_schema() -> String {
+    format!(
+        r#"{{"title":"foxglove.PosesInFrame","type":"object","properties":{{"timestamp":{FOXGLOVE_TIME},"frame_id":{{"type":"string"}},"poses":{{"type":"array","items":{FOXGLOVE_POSE}}}}}}}"#
+    )
+}
+
+fn foxglove_time(ns: u64) -> serde_json::Value {
+    serde_json::json!({ "sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000 })
+}
+
+fn foxglove_pose(p: &Pose2) -> serde_json::Value {
+    let half = p.theta / 2.0;
+    serde_json::json!({
+        "position": { "x": p.x, "y": p.y, "z": 0.0 },
+        "orientation": { "x": 0.0, "y": 0.0, "z": half.sin(), "w": half.cos() },
+    })
+}
+
+const WORLD: &str = "/world_state";
+const LOOK: &str = "/launcher/look";
+const END: &str = "/launcher/end";
+const OBJECT_POSE: &str = "/object_pose";
+const ROBOT_POSES: &str = "/robot_poses";
+
+pub fn estimate_topic(i: usize) -> String {
+    format!("/estimate/robot-{i}")
+}
+pub fn control_topic(i: usize) -> String {
+    format!("/control/robot-{i}")
+}
+pub fn status_topic(i: usize) -> String {
+    format!("/status/robot-{i}")
+}
+
+struct ChannelIds {
+    world: u16,
+    estimates: Vec<u16>,
+    controls: Vec<u16>,
+    statuses: Vec<u16>,
+    look: u16,
+    end: u16,
+    object_pose: u16,
+    robot_poses: u16,
+}
+
+/// Writes `run.mcap` as the run goes. Messages are written in the order the launcher saw
+/// them, which is the order `caging report` replays them in.
+pub struct Recorder {
+    writer: mcap::Writer<BufWriter<std::fs::File>>,
+    ids: ChannelIds,
+    sequence: u32,
+    /// Stamps are recorded relative to this (the run's start on the clock its stamps use).
+    epoch_ns: u64,
+    robot_count: usize,
+    path: PathBuf,
+    /// The last log time per channel: a stamp going backwards is recorded at the previous one,
+    /// so every channel's log times are monotonic.
+    last_log: BTreeMap<u16, u64>,
+}
+
+impl Recorder {
+    pub fn create(
+        path: &Path,
+        robot_count: usize,
+        epoch_ns: u64,
+        metadata: BTreeMap<String, String>,
+    ) -> anyhow::Result<Self> {
+        let file = std::fs::File::create(path)
+            .with_context(|| format!("cannot create the recording {}", path.display()))?;
+        let options = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .profile("caging");
+        let mut writer = options.create(BufWriter::new(file))?;
+        let json_schema = |w: &mut mcap::Writer<_>, name: &str, schema: &str| {
+            w.add_schema(name, "jsonschema", schema.as_bytes())
+        };
+        let no_meta = BTreeMap::new();
+        let world_schema = json_schema(&mut writer, "caging.WorldState", &world_schema())?;
+        let estimate_schema = json_schema(&mut writer, "caging.Estimate", &estimate_schema())?;
+        let control_schema = json_schema(&mut writer, "caging.Control", &control_schema())?;
+        let status_schema = json_schema(&mut writer, "caging.AgentStatus", STATUS_SCHEMA)?;
+        let look_schema = json_schema(&mut writer, "caging.LauncherLook", LOOK_SCHEMA)?;
+        let end_schema = json_schema(&mut writer, "caging.RunEnd", END_SCHEMA)?;
+        let pose_schema =
+            json_schema(&mut writer, "foxglove.PoseInFrame", &pose_in_frame_schema())?;
+        let poses_schema = json_schema(
+            &mut writer,
+            "foxglove.PosesInFrame",
+            &poses_in_frame_schema(),
+        )?;
+        let mut channel =
+            |schema: u16, topic: &str| writer.add_channel(schema, topic, "json", &no_meta);
+        let ids = ChannelIds {
+            world: channel(world_schema, WORLD)?,
+            estimates: (0..robot_count)
+                .map(|i| channel(estimate_schema, &estimate_topic(i)))
+                .collect::<Result<_, _>>()?,
+            controls: (0..robot_count)
+                .map(|i| channel(control_schema, &control_topic(i)))
+                .collect::<Result<_, _>>()?,
+            statuses: (0..robot_count)
+                .map(|i| channel(status_schema, &status_topic(i)))
+                .collect::<Result<_, _>>()?,
+            look: channel(look_schema, LOOK)?,
+            end: channel(end_schema, END)?,
+            object_pose: channel(pose_schema, OBJECT_POSE)?,
+            robot_poses: channel(poses_schema, ROBOT_POSES)?,
+        };
+        writer.write_metadata(&mcap::records::Metadata {
+            name: "caging".to_string(),
+            metadata,
+        })?;
+        Ok(Self {
+            writer,
+            ids,
+            sequence: 0,
+            epoch_ns,
+            robot_count,
+            path: path.to_path_buf(),
+            last_log: BTreeMap::new(),
+        })
+    }
+
+    fn write<T: Serialize>(
+        &mut self,
+        channel: u16,
+        stamp_ns: u64,
+        value: &T,
+    ) -> anyhow::Result<()> {
+        let data = serde_json::to_vec(value)?;
+        let since = stamp_ns.saturating_sub(self.epoch_ns);
+        let last = self.last_log.entry(channel).or_insert(0);
+        let log_time = since.max(*last);
+        *last = log_time;
+        self.sequence = self.sequence.wrapping_add(1);
+        self.writer.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence: self.sequence,
+                log_time,
+                publish_time: since,
+            },
+            &data,
+        )?;
+        Ok(())
+    }
+
+    /// A world state; on monitored ticks also the Foxglove poses.
+    pub fn world(&mut self, w: &WorldState, monitored: bool) -> anyhow::Result<()> {
+        self.write(self.ids.world, w.truth_stamp_ns, &WorldMsg::from(w))?;
+        if monitored {
+            let stamp = foxglove_time(w.truth_stamp_ns.saturating_sub(self.epoch_ns));
+            let object = serde_json::json!({
+                "timestamp": stamp, "frame_id": "world", "pose": foxglove_pose(&w.object_pose),
+            });
+            self.write(self.ids.object_pose, w.truth_stamp_ns, &object)?;
+            let robots = serde_json::json!({
+                "timestamp": stamp, "frame_id": "world",
+                "poses": w.robots().iter().map(|r| foxglove_pose(&r.pose)).collect::<Vec<_>>(),
+            });
+            self.write(self.ids.robot_poses, w.truth_stamp_ns, &robots)?;
+        }
+        Ok(())
+    }
+
+    pub fn estimate(&mut self, e: &Estimate) -> anyhow::Result<()> {
+        let Some(&channel) = self.ids.estimates.get(e.robot_id as usize) else {
+            return Ok(());
+        };
+        self.write(channel, e.publish_stamp_ns, &EstimateMsg::from(e))
+    }
+
+    pub fn control(&mut self, c: &Control) -> anyhow::Result<()> {
+        let Some(&channel) = self.ids.controls.get(c.robot_id as usize) else {
+            return Ok(());
+        };
+        self.write(channel, c.publish_stamp_ns, &ControlMsg::from(c))
+    }
+
+    pub fn status(&mut self, s: &AgentStatus) -> anyhow::Result<()> {
+        let Some(&channel) = self.ids.statuses.get(s.robot_id as usize) else {
+            return Ok(());
+        };
+        let msg = StatusMsg::new(s, self.robot_count);
+        self.write(channel, s.stamp_ns, &msg)
+    }
+
+    pub fn look(&mut self, now_ns: u64, look: &Look) -> anyhow::Result<()> {
+        self.write(self.ids.look, now_ns, look)
+    }
+
+    pub fn attach(&mut self, name: &str, media_type: &str, data: &[u8]) -> anyhow::Result<()> {
+        self.writer.attach(&mcap::Attachment {
+            log_time: 0,
+            create_time: 0,
+            name: name.to_string(),
+            media_type: media_type.to_string(),
+            data: std::borrow::Cow::Borrowed(data),
+        })?;
+        Ok(())
+    }
+
+    /// Writes the end of the run and closes the file.
+    pub fn finish(mut self, now_ns: u64, end: &RunEnd) -> anyhow::Result<PathBuf> {
+        self.write(self.ids.end, now_ns, end)?;
+        self.writer.finish()?;
+        let mut inner = self.writer.into_inner();
+        inner.flush()?;
+        Ok(self.path)
+    }
+}
+
+/// A message read back from a recording, in file order.
+pub enum Recorded {
+    World(Box<WorldState>),
+    Estimate(Box<Estimate>),
+    Control(Control),
+    Status(AgentStatus),
+    Look(Look),
+    End(RunEnd),
+}
+
+/// What one channel of a recording holds.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ChannelStats {
+    pub messages: u64,
+    pub schema_name: String,
+    pub schema_encoding: String,
+    pub message_encoding: String,
+    pub first_log_ns: u64,
+    pub last_log_ns: u64,
+    /// Every message's log time at or after the one before it.
+    pub monotonic: bool,
+}
+
+/// A whole recording read back.
+pub struct Recording {
+    pub messages: Vec<Recorded>,
+    /// By topic.
+    pub channels: BTreeMap<String, ChannelStats>,
+    pub attachments: BTreeMap<String, Vec<u8>>,
+    pub metadata: BTreeMap<String, String>,
+}
+
+impl Recording {
+    pub fn read(path: &Path) -> anyhow::Result<Self> {
+        let bytes = std::fs::read(path)
+            .with_context(|| format!("cannot read the recording {}", path.display()))?;
+        let bad = |what: &str| format!("{}: {what}", path.display());
+        let mut messages = Vec::new();
+        let mut channels: BTreeMap<String, ChannelStats> = BTreeMap::new();
+        for message in mcap::MessageStream::new(&bytes).with_context(|| bad("not an MCAP file"))? {
+            let message = message.with_context(|| bad("a damaged message"))?;
+            let topic = message.channel.topic.as_str();
+            let stats = channels
+                .entry(topic.to_string())
+                .or_insert_with(|| ChannelStats {
+                    schema_name: message
+                        .channel
+                        .schema
+                        .as_ref()
+                        .map_or(String::new(), |s| s.name.clone()),
+                    schema_encoding: message
+                        .channel
+                        .schema
+                        .as_ref()
+                        .map_or(String::new(), |s| s.encoding.clone()),
+                    message_encoding: message.channel.message_encoding.clone(),
+                    first_log_ns: message.log_time,
+                    monotonic: true,
+                    ..ChannelStats::default()
+                });
+            stats.messages += 1;
+            stats.monotonic &= message.log_time >= stats.last_log_ns;
+            stats.last_log_ns = message.log_time;
+            let data = &message.data;
+            let parse_error = || bad(&format!("a bad message on {topic}"));
+            let recorded = if topic == WORLD {
+                let msg: WorldMsg = serde_json::from_slice(data).with_context(parse_error)?;
+                Recorded::World(Box::new(msg.to_sample().with_context(parse_error)?))
+            } else if topic == LOOK {
+                Recorded::Look(serde_json::from_slice(data).with_context(parse_error)?)
+            } else if topic == END {
+                Recorded::End(serde_json::from_slice(data).with_context(parse_error)?)
+            } else if topic.starts_with("/control/") {
+                let msg: ControlMsg = serde_json::from_slice(data).with_context(parse_error)?;
+                Recorded::Control(msg.to_sample())
+            } else if topic.starts_with("/status/") {
+                let msg: StatusMsg = serde_json::from_slice(data).with_context(parse_error)?;
+                Recorded::Status(msg.to_sample().with_context(parse_error)?)
+            } else if topic.starts_with("/estimate/") {
+                let msg: EstimateMsg = serde_json::from_slice(data).with_context(parse_error)?;
+                let mut e = Estimate::ZERO;
+                e.sequence = msg.sequence;
+                e.robot_id = msg.robot_id;
+                e.publish_stamp_ns = msg.publish_stamp_ns;
+                e.truth_stamp_ns = msg.truth_stamp_ns;
+                Recorded::Estimate(Box::new(e))
+            } else {
+                continue; // the Foxglove views carry nothing the report needs
+            };
+            messages.push(recorded);
+        }
+        let summary = mcap::Summary::read(&bytes).with_context(|| bad("no summary"))?;
+        let mut attachments = BTreeMap::new();
+        let mut metadata = BTreeMap::new();
+        if let Some(summary) = summary {
+            for index in &summary.attachment_indexes {
+                let attachment = mcap::read::attachment(&bytes, index)
+                    .with_context(|| bad(&format!("attachment {}", index.name)))?;
+                attachments.insert(attachment.name.clone(), attachment.data.into_owned());
+            }
+            for index in &summary.metadata_indexes {
+                let m = mcap::read::metadata(&bytes, index).with_context(|| bad("metadata"))?;
+                metadata.extend(m.metadata);
+            }
+        }
+        Ok(Self {
+            messages,
+            channels,
+            attachments,
+            metadata,
+        })
+    }
+
+    pub fn attachment_json(&self, name: &str) -> Option<serde_json::Value> {
+        self.attachments
+            .get(name)
+            .and_then(|b| serde_json::from_slice(b).ok())
+    }
+
+    pub fn faults(&self) -> anyhow::Result<Vec<FaultSpec>> {
+        match self.attachments.get("faults.json") {
+            Some(bytes) => Ok(serde_json::from_slice(bytes)?),
+            None => bail!("the recording has no faults.json attachment"),
+        }
+    }
+}

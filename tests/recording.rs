@@ -1,0 +1,173 @@
+//! run.mcap: every run records what the launcher received, in a form MCAP tools open, and
+//! `caging report` rebuilds the run's report, trace and plots from it.
+
+mod common;
+
+use std::path::Path;
+use std::time::Duration;
+
+use caging::recording::{Recorded, Recording, control_topic, estimate_topic, status_topic};
+use common::*;
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+/// `caging report` on the recording gives back the run's report.json and trace.csv exactly.
+fn assert_report_rebuilds(out: &Path, recording_arg: &Path) {
+    let rebuilt = out.join("rebuilt");
+    let output = run_caging(
+        &[
+            "report",
+            recording_arg.to_str().unwrap(),
+            "--out",
+            rebuilt.to_str().unwrap(),
+        ],
+        Duration::from_secs(120),
+    );
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert_eq!(
+        json(&out.join("report.json")),
+        json(&rebuilt.join("report.json"))
+    );
+    assert!(
+        std::fs::read(out.join("trace.csv")).unwrap()
+            == std::fs::read(rebuilt.join("trace.csv")).unwrap(),
+        "the rebuilt trace differs"
+    );
+    for plot in ["trajectory.svg", "loops.svg"] {
+        assert!(rebuilt.join(plot).is_file(), "{plot} not drawn");
+    }
+}
+
+#[test]
+fn a_lockstep_recording_holds_every_tick_and_rebuilds_the_report() {
+    let out = out_dir("rec-lockstep");
+    let output = run_caging(
+        &[
+            "run",
+            "--quiet",
+            "--mode",
+            "lockstep",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        Duration::from_secs(180),
+    );
+    let report = read_report(&out);
+    assert_eq!(
+        report["outcome"],
+        "goal_reached",
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert_clean(&report);
+    let recording = Recording::read(&out.join("run.mcap")).expect("run.mcap readable");
+    let n = report["agents"].as_array().unwrap().len();
+
+    let mut topics = vec![
+        "/world_state".to_string(),
+        "/object_pose".to_string(),
+        "/robot_poses".to_string(),
+        "/launcher/look".to_string(),
+        "/launcher/end".to_string(),
+    ];
+    for i in 0..n {
+        topics.extend([estimate_topic(i), control_topic(i), status_topic(i)]);
+    }
+    for topic in &topics {
+        let channel = recording
+            .channels
+            .get(topic)
+            .unwrap_or_else(|| panic!("no messages on {topic}"));
+        assert!(channel.messages > 0, "{topic}");
+        assert!(channel.monotonic, "{topic}: log times go backwards");
+        assert_eq!(channel.message_encoding, "json", "{topic}");
+        assert_eq!(channel.schema_encoding, "jsonschema", "{topic}");
+    }
+    assert_eq!(
+        recording.channels["/object_pose"].schema_name,
+        "foxglove.PoseInFrame"
+    );
+
+    // Lockstep loses nothing: every world tick from 0 up to the last one the launcher saw.
+    let ticks: Vec<u64> = recording
+        .messages
+        .iter()
+        .filter_map(|m| match m {
+            Recorded::World(w) => Some(w.tick),
+            _ => None,
+        })
+        .collect();
+    let last = *ticks.last().unwrap();
+    assert_eq!(ticks, (0..=last).collect::<Vec<_>>(), "world ticks missing");
+    let world_ticks = report["world_sim"]["ticks"].as_u64().unwrap();
+    let every = report["closure"]["monitor_every_ticks"].as_u64().unwrap();
+    assert!(
+        last <= world_ticks && world_ticks <= last + every,
+        "recorded up to tick {last}, world-sim stepped {world_ticks}"
+    );
+    // One control and one status per agent cycle (the last cycle or two after the launcher's
+    // final look go unrecorded).
+    for (i, agent) in report["agents"].as_array().unwrap().iter().enumerate() {
+        let cycles = agent["cycles"].as_u64().unwrap();
+        for topic in [control_topic(i), status_topic(i)] {
+            let recorded = recording.channels[&topic].messages;
+            assert!(
+                recorded <= cycles && recorded + 3 >= cycles,
+                "{topic}: {recorded} messages for {cycles} cycles"
+            );
+        }
+    }
+    assert_eq!(recording.channels["/launcher/end"].messages, 1);
+    assert_report_rebuilds(&out, &out.join("run.mcap"));
+}
+
+#[test]
+fn a_realtime_recording_rebuilds_the_report_from_the_run_folder() {
+    let _group = one_group_at_a_time();
+    let out = out_dir("rec-realtime");
+    let square = scenario("square-4.toml");
+    let output = run_caging(
+        &[
+            "run",
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+            square.to_str().unwrap(),
+            "--kill",
+            "robot-1@9",
+        ],
+        Duration::from_secs(240),
+    );
+    let report = read_report(&out);
+    assert_clean(&report);
+    assert!(
+        report["faults"][0]["detected_after_ms"].as_f64().is_some(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert_report_rebuilds(&out, &out);
+}
+
+#[test]
+fn report_refuses_what_is_not_a_recording() {
+    let dir = out_dir("rec-bad");
+    std::fs::create_dir_all(&dir).unwrap();
+    let bogus = dir.join("not.mcap");
+    std::fs::write(&bogus, b"hello").unwrap();
+    for target in [bogus.as_path(), dir.as_path(), &dir.join("missing.mcap")] {
+        let output = run_caging(
+            &["report", target.to_str().unwrap()],
+            Duration::from_secs(30),
+        );
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(2), "{target:?}: {stderr}");
+        assert!(stderr.contains("caging report:"), "{stderr}");
+    }
+    assert!(!dir.join("report.json").exists());
+}
