@@ -129,6 +129,13 @@ struct FaultState {
     truth_recaged: bool,
 }
 
+/// Agent i is running and not stopped.
+fn running(supervisor: &Supervisor, i: usize) -> bool {
+    supervisor
+        .find(&format!("robot-{i}"))
+        .is_some_and(|c| c.running() && !c.stalled)
+}
+
 fn robot_index(name: &str) -> Option<usize> {
     name.strip_prefix("robot-").and_then(|i| i.parse().ok())
 }
@@ -350,10 +357,13 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
                             s.left_neighbour == victim as i32 || s.right_neighbour == victim as i32
                         })
                         .map(|s| s.robot_id as usize)
-                        .filter(|&i| i != victim)
+                        // A dead teammate's last status still names its old neighbours.
+                        .filter(|&i| i != victim && running(&supervisor, i))
                         .collect();
                     if neighbours.is_empty() {
-                        (0..n).filter(|&i| i != victim).collect()
+                        (0..n)
+                            .filter(|&i| i != victim && running(&supervisor, i))
+                            .collect()
                     } else {
                         neighbours
                     }
@@ -415,13 +425,7 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
             })?;
         }
 
-        let running: Vec<bool> = (0..n)
-            .map(|i| {
-                supervisor
-                    .find(&format!("robot-{i}"))
-                    .is_some_and(|c| c.running() && !c.stalled)
-            })
-            .collect();
+        let running: Vec<bool> = (0..n).map(|i| running(&supervisor, i)).collect();
         for w in &worlds {
             let t = w.sim_time_ns as f64 / 1e9;
             let caged = caging_core::truth::object_caged_footprints(

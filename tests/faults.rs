@@ -60,7 +60,7 @@ fn killing_one_of_five_mid_transport_still_reaches_the_goal_caged_throughout() {
 }
 
 #[test]
-fn killing_two_of_six_one_after_the_other_still_reaches_the_goal() {
+fn killing_two_of_six_one_after_the_other_still_reaches_the_goal_caged_throughout() {
     let _group = one_group_at_a_time();
     let (_code, report) = run_with(
         "kill-two-of-six",
@@ -75,9 +75,7 @@ fn killing_two_of_six_one_after_the_other_still_reaches_the_goal() {
             f["recaged_after_s"].as_f64().is_some(),
             "never re-caged: {f}"
         );
-        // Known limit: when the four survivors must spread out again (Approach) to re-close,
-        // the cage opens while they do, so "caged throughout" is not asserted for this case;
-        // how far the object moved before the new cage closed is.
+        assert_eq!(f["caged_throughout"], true, "{f}");
         let moved = f["object_moved_before_recaged_m"].as_f64().unwrap();
         assert!(
             moved < 0.1,

@@ -261,11 +261,11 @@ pub struct ControlInput {
     /// Every alive teammate's status also claims closure: gates the goal term.
     pub team_closed: bool,
     pub object_at_goal: bool,
-    /// Bodies of lost neighbours (a dead robot's body stays where it stopped). While the team
-    /// re-closes without them, the robot keeps overlapping them too, so the cage they were part
-    /// of holds until the new ring has closed (beyond the paper: losing a robot).
-    pub anchors: [Pose; 2],
-    pub anchor_valid: [bool; 2],
+    /// Teammates lost since the team last closed whose bodies stay where they stopped (their
+    /// perceived poses are in `teammates`). Until the living ring has closed, they are static
+    /// members of a virtual ring whose pairs the living robots keep overlapping, so the cage
+    /// they were part of holds while the living robots re-form (beyond the paper).
+    pub lost: [bool; MAX_ROBOTS],
 }
 
 impl Default for ControlInput {
@@ -279,8 +279,7 @@ impl Default for ControlInput {
             inputs_valid: false,
             team_closed: false,
             object_at_goal: false,
-            anchors: [Pose::default(); 2],
-            anchor_valid: [false; 2],
+            lost: [false; MAX_ROBOTS],
         }
     }
 }
@@ -329,6 +328,8 @@ pub struct Controller {
     /// Approach (agents start in SafeStop until their first estimate), any other in Enclose.
     resume_mode: Mode,
     ring: Ring,
+    /// The living robots plus lost teammates' bodies (see `ControlInput::lost`).
+    virtual_ring: Ring,
     positions: [DVec2; MAX_ROBOTS],
     coeff_left: i8,
     coeff_right: i8,
@@ -369,6 +370,7 @@ impl Controller {
             mode: Mode::Approach,
             resume_mode: Mode::Approach,
             ring: Ring::new(),
+            virtual_ring: Ring::new(),
             positions: [DVec2::ZERO; MAX_ROBOTS],
             coeff_left: 0,
             coeff_right: 0,
@@ -395,13 +397,19 @@ impl Controller {
         let c = &self.config;
         let r = self.geometry.robot_bounding_radius();
         let clear = self.object_radius + r + c.approach_radius_margin;
+        self.cage_radius(n).max(clear)
+    }
+
+    /// Radius of the ring of `n` evenly spaced robots whose neighbours overlap at
+    /// G = (δ1 + δ2)/2 whatever the chord direction.
+    fn cage_radius(&self, n: usize) -> f64 {
+        let c = &self.config;
         let inflate = match self.geometry.shape() {
             RobotShape::Disc { radius } => 2.0 * radius,
             _ => 0.0,
         };
         let reach = self.geometry.body().min_offset() + inflate + 0.5 * (c.delta1 + c.delta2);
-        let cage = reach / (2.0 * (PI / n.max(3) as f64).sin());
-        cage.max(clear)
+        reach / (2.0 * (PI / n.max(3) as f64).sin())
     }
 
     /// The goal input u_T = −∇φ (eq. 5), |u_T| ≤ 1: quadratic well near the goal, cone beyond.
@@ -457,6 +465,23 @@ impl Controller {
         } else {
             None
         };
+        // Lost bodies still in the cage make the virtual ring differ from the living one.
+        let mut members = valid;
+        let mut reforming = false;
+        for (k, m) in members.iter_mut().enumerate() {
+            if input.lost[k] && !valid[k] && self.positions[k].is_finite() {
+                *m = true;
+                reforming = true;
+            }
+        }
+        let virtual_neighbours = if reforming && neighbours.is_some() {
+            self.virtual_ring
+                .update(input.object.position, &self.positions, &members);
+            self.virtual_ring.neighbours(me)
+        } else {
+            None
+        };
+        let reforming = reforming && virtual_neighbours.is_some();
         let mut out = ControlOutput {
             mode: Mode::SafeStop,
             command: self.zero_command(),
@@ -539,7 +564,10 @@ impl Controller {
         mode = match mode {
             Mode::Approach if near_slot || nearly_closed => Mode::Enclose,
             Mode::Enclose if report.closed => Mode::MaintainClosure,
-            Mode::Enclose if far && (clustered || gl.max(gr) > c.reapproach_gap) => Mode::Approach,
+            // Approach ignores the cage; while lost bodies hold it, the team re-forms instead.
+            Mode::Enclose if far && !reforming && (clustered || gl.max(gr) > c.reapproach_gap) => {
+                Mode::Approach
+            }
             Mode::MaintainClosure | Mode::GoToGoal | Mode::Done if !report.closed => Mode::Enclose,
             m => m,
         };
@@ -557,28 +585,31 @@ impl Controller {
         }
         self.mode = mode;
 
-        // Keep overlapping lost neighbours' bodies (pull back when G rises past δ1).
-        let mut u_anchor = DVec2::ZERO;
-        for (anchor, valid) in input.anchors.iter().zip(input.anchor_valid) {
-            if valid {
-                let pair = self.geometry.pair(input.own, *anchor, &input.object);
-                if pair.constraint.value >= c.delta1 - c.hysteresis {
-                    u_anchor -= pair.constraint.gradient * c.k1;
-                }
-            }
-        }
+        let re_form = reforming
+            && (mode == Mode::Enclose || (mode == Mode::MaintainClosure && !input.team_closed));
         let u = match mode {
+            _ if re_form => {
+                let (vl, vr) = virtual_neighbours.unwrap_or((l, r));
+                let virt = |k: usize, living: usize| (k != living).then(|| pose_of(k));
+                self.re_form_velocity(
+                    input,
+                    &report,
+                    (left, right),
+                    (virt(vl, l), virt(vr, r)),
+                    (clearance, normal),
+                )
+            }
             Mode::Approach => self.approach_velocity(q, input.own.position, slot),
             // eq. 3, plus a tangential spreading term while the winding condition fails, so a
             // robot whose overlaps hold but that sits angularly on top of a neighbour's
             // witness (a = b = 0) does not stall.
             Mode::Enclose if !winding_ok => {
-                u_close + self.spread_velocity(q, input.own.position, &report) * c.k1 + u_anchor
+                u_close + self.spread_velocity(q, input.own.position, &report) * c.k1
             }
-            Mode::Enclose => u_close + u_anchor,
+            Mode::Enclose => u_close,
             // eq. 4; the goal term pauses while the team has not confirmed closure.
             Mode::MaintainClosure if input.team_closed => u_close + self.goal_term(q) * c.k2,
-            Mode::MaintainClosure => u_close + u_anchor,
+            Mode::MaintainClosure => u_close,
             // eq. 6.
             Mode::GoToGoal => self.goal_term(q) * c.k2,
             Mode::SafeStop | Mode::Done => DVec2::ZERO,
@@ -635,6 +666,115 @@ impl Controller {
         }
         let _ = own;
         q + DVec2::from_angle(bl + 0.5 * gap) * self.slot_radius(n)
+    }
+
+    /// Re-forming around lost bodies. Each living robot slides about the object towards the
+    /// angular midpoint of its living neighbours (cyclic averaging spreads the living ring
+    /// evenly) without passing a lost body, and towards the radius at which the smaller ring
+    /// overlaps. A safety filter (Proposition 4's argument, one pair at a time) removes any
+    /// component that would open a pair that overlaps now, virtual pairs with lost bodies
+    /// included: each robot of a living pair removes its own share, a lost body does not move,
+    /// so no overlapping pair of the virtual ring opens and the cage it forms holds.
+    fn re_form_velocity(
+        &self,
+        input: &ControlInput,
+        report: &ClosureReport,
+        (left, right): (Pose, Pose),
+        (lost_left, lost_right): (Option<Pose>, Option<Pose>),
+        (clearance, normal): (f64, DVec2),
+    ) -> DVec2 {
+        let c = &self.config;
+        let q = input.object.position;
+        let own = input.own.position;
+        let ang = |p: DVec2| {
+            let d = p - q;
+            d.y.atan2(d.x)
+        };
+        let ccw = |from: f64, to: f64| (to - from).rem_euclid(2.0 * PI);
+        // Angles as CCW offsets from the living left neighbour.
+        let a_l = ang(left.position);
+        let mut gap = ccw(a_l, ang(right.position));
+        if gap < 1e-9 {
+            gap = 2.0 * PI;
+        }
+        let o_own = ccw(a_l, ang(own));
+        let o_lo = lost_left.map_or(0.0, |p| ccw(a_l, ang(p.position)).min(o_own));
+        let o_hi = lost_right.map_or(gap, |p| ccw(a_l, ang(p.position)).max(o_own));
+        let rho = (own - q).length().max(1e-9);
+        // Keep clear of lost bodies: pushing one into the object would jam it.
+        let sep =
+            ((2.0 * self.geometry.robot_bounding_radius() + 0.02) / rho).min(0.5 * (o_hi - o_lo));
+        let target = (0.5 * gap).clamp(o_lo + sep, o_hi - sep);
+        let dang = target - o_own;
+        let er = (own - q) / rho;
+        let et = er.perp();
+        // The living pair across lost bodies spans their arc: while it does not overlap, hug
+        // the object (the shortest chord); otherwise hold the smaller ring's radius.
+        let open_across = (lost_left.is_some() && report.left.value > c.delta1)
+            || (lost_right.is_some() && report.right.value > c.delta1);
+        let rho_star = if open_across {
+            0.0
+        } else {
+            self.cage_radius(self.ring.len())
+        };
+        let tangential = ((dang * rho) / 0.1).clamp(-1.0, 1.0);
+        let u = et * tangential * c.k1 + er * ((rho_star - rho) / 0.1).clamp(-1.0, 1.0) * c.k1;
+        // In contact, the blocked radial part slides along the surface only towards the target.
+        let around = if tangential.abs() > 0.1 {
+            et * tangential.signum()
+        } else {
+            DVec2::ZERO
+        };
+        let u = self.contact_guard(u, clearance, normal, around);
+
+        // Pairs to keep: every pair that overlaps now (G ≤ 0), living or with a lost body.
+        let mut pairs = [(0.0, DVec2::ZERO); 4];
+        let mut count = 0;
+        for pair in [report.left, report.right] {
+            pairs[count] = (pair.value, pair.gradient);
+            count += 1;
+        }
+        for body in [lost_left, lost_right].into_iter().flatten() {
+            let pair = self
+                .geometry
+                .pair(input.own, body, &input.object)
+                .constraint;
+            pairs[count] = (pair.value, pair.gradient);
+            count += 1;
+        }
+        let pairs = &pairs[..count];
+        let hold = c.delta1 - c.hysteresis;
+        let guarded = |g: f64| g <= 0.0 && g >= hold - c.hysteresis;
+        let mut u = u;
+        for _ in 0..3 {
+            for &(g, grad) in pairs {
+                let rate = u.dot(grad);
+                if guarded(g) && rate > 0.0 {
+                    u -= grad * rate;
+                }
+            }
+        }
+        // Two guarded pairs can leave no admissible direction: stand still, which is safe.
+        if pairs
+            .iter()
+            .any(|&(g, grad)| guarded(g) && u.dot(grad) > 1e-12)
+        {
+            u = DVec2::ZERO;
+        }
+        // Pull back into any overlapping pair that drifted past the hold threshold.
+        for &(g, grad) in pairs {
+            if g <= 0.0 && g > hold {
+                u -= grad * (c.k1 * ((g - hold) / c.hysteresis.max(1e-6)).min(1.0));
+            }
+        }
+        // Never into the object.
+        if clearance < 0.5 * c.contact_tolerance {
+            let un = u.dot(normal);
+            if un < 0.0 {
+                u -= normal * un;
+            }
+        }
+        u
     }
 
     /// Unit-bounded tangential velocity that evens the two winding steps (w_l → s → w_r about

@@ -68,6 +68,8 @@ struct Outcome {
     closed_at: Option<usize>,
     cage_broken: bool,
     steps: usize,
+    /// Step at which the living robots last re-closed after a loss.
+    reclosed_at: Option<usize>,
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -80,6 +82,35 @@ fn run(
     goal: DVec2,
     max_steps: usize,
     dt: f64,
+    on_step: impl FnMut(&World, bool),
+) -> Outcome {
+    run_with_kills(
+        cfg,
+        object,
+        shape,
+        kin,
+        starts,
+        goal,
+        max_steps,
+        dt,
+        &[],
+        on_step,
+    )
+}
+
+/// `run`, killing robot k at step s for every (s, k) in `kills`: its body stays where it
+/// stopped and the living robots treat it as lost (as robot-agent does) until they re-close.
+#[allow(clippy::too_many_arguments)]
+fn run_with_kills(
+    cfg: ControllerConfig,
+    object: ConvexPolygon,
+    shape: RobotShape,
+    kin: Kinematics,
+    starts: Vec<Pose>,
+    goal: DVec2,
+    max_steps: usize,
+    dt: f64,
+    kills: &[(usize, usize)],
     mut on_step: impl FnMut(&World, bool),
 ) -> Outcome {
     let n = starts.len();
@@ -88,21 +119,41 @@ fn run(
         .map(|_| Controller::new(cfg, &object, shape.clone(), kin).unwrap())
         .collect();
     let mut world = World::new(object, Pose::new(DVec2::ZERO, 0.0), shape, starts);
-    let alive = vec![true; n];
+    let mut alive = vec![true; n];
+    let mut lost = [false; MAX_ROBOTS];
+    let mut lost_at = 0;
+    // The agents' minimum hold (300 ms): closure claims older than the loss do not count.
+    let hold = (0.3 / dt).ceil() as usize;
     let mut team_closed = false;
     let mut out = Outcome {
         reached: false,
         closed_at: None,
         cage_broken: false,
         steps: 0,
+        reclosed_at: None,
     };
     for step in 0..max_steps {
+        for &(s, k) in kills {
+            if s == step {
+                alive[k] = false;
+                world.passive[k] = true;
+                lost[k] = true;
+                lost_at = step;
+                team_closed = false;
+            }
+        }
         let mut cmds = Vec::with_capacity(n);
         let mut all_claim = true;
         let mut line = String::new();
         for (k, ctl) in ctls.iter_mut().enumerate() {
-            let o = ctl.step(&world.input_for(k, &alive, team_closed, 0.0));
-            all_claim &= o.mode.claims_closure();
+            if !alive[k] {
+                cmds.push(Command::Velocity(DVec2::ZERO));
+                continue;
+            }
+            let mut input = world.input_for(k, &alive, team_closed, 0.0);
+            input.lost = lost;
+            let o = ctl.step(&input);
+            all_claim &= o.mode.claims_closure() && o.closure.closed;
             cmds.push(o.command);
             if trace && step % 25 == 0 {
                 line += &format!(
@@ -129,7 +180,12 @@ fn run(
             world.apply(k, c, dt);
         }
         world.push();
-        team_closed = all_claim;
+        let any_lost = lost.iter().any(|&l| l);
+        team_closed = all_claim && !(any_lost && step <= lost_at + hold);
+        if any_lost && team_closed {
+            lost = [false; MAX_ROBOTS];
+            out.reclosed_at = Some(step);
+        }
         if team_closed && out.closed_at.is_none() {
             out.closed_at = Some(step);
         }
@@ -156,7 +212,10 @@ fn run(
         }
         out.steps = step;
         if (world.object_pose.position - goal).length() <= cfg.goal_tolerance
-            && ctls.iter().all(|c| c.mode() == Mode::Done)
+            && ctls
+                .iter()
+                .zip(&alive)
+                .all(|(c, &a)| !a || c.mode() == Mode::Done)
         {
             out.reached = true;
             break;
@@ -418,4 +477,84 @@ fn shipped_scenarios_from_clustered_starts() {
     }
     println!("shipped scenarios, clustered starts: {ok}/{trials}");
     assert!(ok * 10 >= trials * 9, "success {ok}/{trials}");
+}
+
+/// Runs `n` disc robots (radius 0.08) from a circle of radius 1 m around `object` with the
+/// given kills; true if the team reached the goal, caged throughout since first closure (the
+/// truth check counts dead bodies too, as the launcher's does) and re-closed after the last.
+fn survives_kills(
+    object: &ConvexPolygon,
+    n: usize,
+    goal: DVec2,
+    kills: &[(f64, usize)],
+    max_s: f64,
+) -> bool {
+    let dt = 0.04;
+    let step = |t: f64| (t / dt) as usize;
+    let kill_steps: Vec<(usize, usize)> = kills.iter().map(|&(t, k)| (step(t), k)).collect();
+    let last = kill_steps.iter().map(|k| k.0).max().unwrap_or(0);
+    let first = kill_steps.iter().map(|k| k.0).min().unwrap_or(0);
+    let tau = std::f64::consts::TAU;
+    let starts = arc_starts(n, 1.0, 0.3, 0.3 + tau * (n - 1) as f64 / n as f64, 0.0);
+    let out = run_with_kills(
+        scenario_config(goal),
+        object.clone(),
+        RobotShape::Disc { radius: 0.08 },
+        Kinematics::Holonomic,
+        starts,
+        goal,
+        step(max_s),
+        dt,
+        &kill_steps,
+        |_, _| {},
+    );
+    println!(
+        "kills {kills:?}: reached={} closed_at={:?} reclosed={:?} broken={} t={:.1} s",
+        out.reached,
+        out.closed_at.map(|s| s as f64 * dt),
+        out.reclosed_at.map(|s| s as f64 * dt),
+        out.cage_broken,
+        out.steps as f64 * dt
+    );
+    out.reached
+        && !out.cage_broken
+        && out.closed_at.is_some_and(|c| c < first)
+        && out.reclosed_at.is_some_and(|r| r > last)
+}
+
+/// Beyond the paper: one of five disc robots dies mid-transport and its body stays where it
+/// stopped (passive, pushed by the object). The four living robots re-form around it and
+/// re-close without it; the object stays caged throughout and reaches the goal. Every victim,
+/// at two points of the transport.
+#[test]
+fn losing_one_of_five_mid_transport_stays_caged_and_reaches_the_goal() {
+    let object = ConvexPolygon::regular(5, 0.35).unwrap();
+    let goal = DVec2::new(-1.2, 1.0);
+    let mut failures = Vec::new();
+    for victim in 0..5 {
+        for kill_s in [6.0, 9.0] {
+            if !survives_kills(&object, 5, goal, &[(kill_s, victim)], 120.0) {
+                failures.push((victim, kill_s));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "failed: {failures:?}");
+}
+
+/// Two of six lost one after the other, adjacent in the ring or not, the second while the
+/// team may still be re-forming after the first.
+#[test]
+fn losing_two_of_six_one_after_the_other_stays_caged_and_reaches_the_goal() {
+    let object = ConvexPolygon::regular(6, 0.35).unwrap();
+    let goal = DVec2::new(1.6, 0.0);
+    let mut failures = Vec::new();
+    for (a, b) in [(1, 4), (2, 3), (0, 1), (5, 2)] {
+        for (ta, tb) in [(6.0, 9.0), (6.0, 12.0)] {
+            let kills = [(ta, a), (tb, b)];
+            if !survives_kills(&object, 6, goal, &kills, 120.0) {
+                failures.push(kills);
+            }
+        }
+    }
+    assert!(failures.is_empty(), "failed: {failures:?}");
 }

@@ -80,6 +80,9 @@ fn step_and_closure_test_do_not_allocate() {
                     input.own.position.x += 1e-4 * (s % 7) as f64;
                     input.team_closed = s % 3 != 0;
                     input.inputs_valid = s % 50 != 0;
+                    // Half the time robot 3 is lost and its body holds the cage (re-forming).
+                    input.valid[3] = s % 2 == 0;
+                    input.lost[3] = s % 2 == 1;
                     std::hint::black_box(ctl.step(std::hint::black_box(&input)));
                     let r = closure_test(&ClosureInput {
                         geometry: &geo,

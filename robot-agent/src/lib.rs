@@ -78,21 +78,20 @@ pub struct Agent {
     safe_stop_hold: u32,
     /// Times this agent noticed it had been stalled (a wake-up gap beyond the heartbeat bound).
     gaps_noticed: u64,
-    /// Ring neighbours of the last cycle, to know whom a loss concerns.
-    last_neighbours: Option<(usize, usize)>,
     /// Teammates counted alive last cycle.
     last_alive: [u8; MAX_ROBOTS],
-    /// Lost neighbours whose bodies this robot keeps overlapping until the team re-closes.
-    anchors: [Option<usize>; 2],
-    anchors_since_ns: u64,
+    /// Teammates lost since the team last closed: their bodies stay in the cage until the
+    /// living robots have re-closed without them.
+    lost: [bool; MAX_ROBOTS],
+    lost_since_ns: u64,
 }
 
-/// Anchors to lost neighbours are released after this long even if the team never re-closed
-/// (re-closing with fewer robots is not always geometrically possible).
-const ANCHOR_TIMEOUT_NS: u64 = 15_000_000_000;
-/// Anchors are held at least this long: several heartbeat bounds, so that every teammate's
-/// closure claim was made after it, too, had noticed the loss.
-const ANCHOR_MIN_HOLD_NS: u64 = 300_000_000;
+/// Lost bodies are released after this long even if the team never re-closed (re-closing
+/// with fewer robots is not always geometrically possible).
+const LOST_TIMEOUT_NS: u64 = 20_000_000_000;
+/// Lost bodies are held at least this long: several heartbeat bounds, so that every
+/// teammate's closure claim was made after it, too, had noticed the loss.
+const LOST_MIN_HOLD_NS: u64 = 300_000_000;
 
 /// The robot shape the closure test uses for the scenario's footprint.
 pub fn robot_shape(resolved: &ResolvedScenario) -> RobotShape {
@@ -148,10 +147,9 @@ impl Agent {
             status_sequence: 0,
             safe_stop_hold: 0,
             gaps_noticed: 0,
-            last_neighbours: None,
             last_alive: [0; MAX_ROBOTS],
-            anchors: [None; 2],
-            anchors_since_ns: 0,
+            lost: [false; MAX_ROBOTS],
+            lost_since_ns: 0,
         })
     }
 
@@ -286,41 +284,43 @@ impl Agent {
                 self.teammates[k].last_pose
             };
         }
+        // A teammate lost this cycle leaves its body in the cage (world-sim stops a dead robot;
+        // vision still sees it): it stays a static member of the virtual ring until the living
+        // robots have re-closed without it. A teammate back alive is a member again.
+        for (k, (lost, (&now, &before))) in self
+            .lost
+            .iter_mut()
+            .zip(alive_view.iter().zip(&self.last_alive))
+            .enumerate()
+        {
+            if now == 1 {
+                *lost = false;
+            } else if before == 1 && k != self.robot {
+                *lost = true;
+                self.lost_since_ns = now_ns;
+            }
+        }
+        let any_lost = self.lost.iter().any(|&l| l);
+        let held_ns = now_ns.saturating_sub(self.lost_since_ns);
+        // Closure claims older than the loss say nothing about the new ring: hold the lost
+        // bodies (and the goal term) long enough for every teammate to have re-tested.
+        if any_lost && held_ns <= LOST_MIN_HOLD_NS {
+            team_closed = false;
+        }
         input.team_closed = team_closed;
-
-        // A neighbour lost this cycle becomes an anchor: its body stays in the cage it was
-        // part of, so keep overlapping it until the re-linked ring has closed.
-        if let Some((l, r)) = self.last_neighbours {
-            for k in [l, r] {
-                let lost_now = self.last_alive[k] == 1 && alive_view[k] == 0;
-                if lost_now
-                    && !self.anchors.contains(&Some(k))
-                    && let Some(slot) = self.anchors.iter_mut().find(|a| a.is_none())
-                {
-                    *slot = Some(k);
-                    self.anchors_since_ns = now_ns;
-                }
-            }
+        let recaged = team_closed && self.controller.mode().claims_closure();
+        if any_lost && (recaged || held_ns > LOST_TIMEOUT_NS) {
+            self.lost = [false; MAX_ROBOTS];
         }
-        // Closure claims older than the loss say nothing about the new ring: hold the anchors
-        // long enough for every teammate to have noticed the loss and re-tested.
-        let held_ns = now_ns.saturating_sub(self.anchors_since_ns);
-        let recaged =
-            team_closed && self.controller.mode().claims_closure() && held_ns > ANCHOR_MIN_HOLD_NS;
-        if self.anchors.iter().any(Option::is_some) && (recaged || held_ns > ANCHOR_TIMEOUT_NS) {
-            self.anchors = [None; 2];
-        }
-        for (slot, anchor) in self.anchors.iter().enumerate() {
-            input.anchor_valid[slot] = anchor.is_some();
-            if let Some(k) = anchor {
-                input.anchors[slot] = self.teammates[*k].last_pose;
-            }
+        let pose_bound = self.staleness.heartbeat_ns.max(self.staleness.estimate_ns);
+        for ((out, &lost), t) in input.lost.iter_mut().zip(&self.lost).zip(&self.teammates) {
+            // A body no longer seen (removed from the world) holds nothing.
+            *out = lost && now_ns.saturating_sub(t.pose_seen_ns) <= pose_bound;
         }
         self.last_alive = alive_view;
         self.input = input;
 
         let out = self.controller.step(&self.input);
-        self.last_neighbours = out.neighbours;
         let (vx, vy, omega) = match out.command {
             Command::Velocity(v) => (v.x, v.y, 0.0),
             Command::Unicycle { v, omega } => (v, 0.0, omega),

@@ -183,6 +183,8 @@ pub struct World {
     pub object_pose: Pose,
     pub shape: RobotShape,
     pub robots: Vec<Pose>,
+    /// Passive bodies (dead robots): the object pushes them instead of being pushed.
+    pub passive: Vec<bool>,
     clearance: Clearance,
 }
 
@@ -194,7 +196,9 @@ impl World {
         robots: Vec<Pose>,
     ) -> Self {
         let clearance = Clearance::new(&object, object_pose.theta, &shape);
+        let passive = vec![false; robots.len()];
         Self {
+            passive,
             object,
             object_pose,
             shape,
@@ -220,6 +224,9 @@ impl World {
         for _ in 0..200 {
             let mut moved = false;
             for k in 0..self.robots.len() {
+                if self.passive[k] {
+                    continue;
+                }
                 if let Some((n, dist)) = self
                     .clearance
                     .contact(self.object_pose.position, self.robots[k])
@@ -231,6 +238,16 @@ impl World {
             }
             if !moved {
                 break;
+            }
+        }
+        for k in 0..self.robots.len() {
+            if self.passive[k]
+                && let Some((n, dist)) = self
+                    .clearance
+                    .contact(self.object_pose.position, self.robots[k])
+                && dist < 0.0
+            {
+                self.robots[k].position -= n * (-dist + 1e-6);
             }
         }
     }
