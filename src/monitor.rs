@@ -217,12 +217,13 @@ impl Monitor {
         self.worlds.clear();
     }
 
-    /// Fault `k` was injected now: its observers are the victim's ring neighbours as their
-    /// statuses last said (or everyone).
-    pub fn fault_injected(&mut self, k: usize) {
+    /// Fault `k` was injected now: its observers are the victim's running ring neighbours as
+    /// their statuses last said (or every running agent). `running[i]`: agent i runs.
+    pub fn fault_injected(&mut self, k: usize, running: &[bool]) {
         let statuses = &self.statuses;
         let n = self.n;
         let latest = self.latest_world;
+        let runs = |i: usize| running.get(i).copied().unwrap_or(false);
         let Some(state) = self.faults.get_mut(k) else {
             return;
         };
@@ -237,10 +238,11 @@ impl Monitor {
                         s.left_neighbour == victim as i32 || s.right_neighbour == victim as i32
                     })
                     .map(|s| s.robot_id as usize)
-                    .filter(|&i| i != victim)
+                    // A dead teammate's last status still names its old neighbours.
+                    .filter(|&i| i != victim && runs(i))
                     .collect();
                 if neighbours.is_empty() {
-                    (0..n).filter(|&i| i != victim).collect()
+                    (0..n).filter(|&i| i != victim && runs(i)).collect()
                 } else {
                     neighbours
                 }

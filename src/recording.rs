@@ -33,8 +33,13 @@ use crate::monitor::RunEnd;
 pub enum Look {
     /// A look begins at `now_ns` (the clock the run's stamps use).
     Begin { now_ns: u64 },
-    /// Fault number `fault` (in `faults.json`) was injected.
-    FaultInjected { fault: usize, target: String },
+    /// Fault number `fault` (in `faults.json`) was injected; `running[i]`: agent i's process
+    /// was running and not stopped just after.
+    FaultInjected {
+        fault: usize,
+        target: String,
+        running: Vec<bool>,
+    },
     /// The look ends; `running[i]`: agent i's process was running and not stopped.
     End { running: Vec<bool> },
 }

@@ -395,12 +395,14 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
                 if signal == libc::SIGCONT {
                     continue;
                 }
-                monitor.fault_injected(k);
+                let running = running_agents(&supervisor, n);
+                monitor.fault_injected(k, &running);
                 recorder.look(
                     now_ns,
                     &Look::FaultInjected {
                         fault: k,
                         target: target.clone(),
+                        running,
                     },
                 )?;
                 if !quiet {
@@ -446,13 +448,7 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
             }
         }
 
-        let running: Vec<bool> = (0..n)
-            .map(|i| {
-                supervisor
-                    .find(&format!("robot-{i}"))
-                    .is_some_and(|c| c.running() && !c.stalled)
-            })
-            .collect();
+        let running = running_agents(&supervisor, n);
         if look {
             monitor.end_look(&running);
             recorder.look(
@@ -614,6 +610,17 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
     Ok(report.exit_code)
 }
 
+/// `[i]`: agent i's process is running and not stopped.
+fn running_agents(supervisor: &Supervisor, n: usize) -> Vec<bool> {
+    (0..n)
+        .map(|i| {
+            supervisor
+                .find(&format!("robot-{i}"))
+                .is_some_and(|c| c.running() && !c.stalled)
+        })
+        .collect()
+}
+
 fn read_json(path: &Path) -> Option<serde_json::Value> {
     std::fs::read_to_string(path)
         .ok()
@@ -677,7 +684,9 @@ pub fn report_from_recording(recording_path: &Path, out: &Path) -> anyhow::Resul
     for message in &recording.messages {
         match message {
             Recorded::Look(Look::Begin { now_ns }) => monitor.begin_look(*now_ns),
-            Recorded::Look(Look::FaultInjected { fault, .. }) => monitor.fault_injected(*fault),
+            Recorded::Look(Look::FaultInjected { fault, running, .. }) => {
+                monitor.fault_injected(*fault, running)
+            }
             Recorded::Look(Look::End { running }) => monitor.end_look(running),
             Recorded::World(w) => monitor.world(w),
             Recorded::Status(s) => monitor.status(s),
