@@ -349,9 +349,8 @@ struct ChannelIds {
     robot_poses: u16,
 }
 
-/// Writes `run.mcap` as the run goes. Messages are written in the order the launcher saw
-/// them, which is the order `caging report` replays them in.
-pub struct Recorder {
+/// The MCAP file itself, owned by the recorder's writer thread.
+struct McapWriter {
     writer: mcap::Writer<BufWriter<std::fs::File>>,
     ids: ChannelIds,
     sequence: u32,
@@ -364,8 +363,8 @@ pub struct Recorder {
     last_log: BTreeMap<u16, u64>,
 }
 
-impl Recorder {
-    pub fn create(
+impl McapWriter {
+    fn create(
         path: &Path,
         robot_count: usize,
         epoch_ns: u64,
@@ -452,7 +451,7 @@ impl Recorder {
     }
 
     /// A world state; on monitored ticks also the Foxglove poses.
-    pub fn world(&mut self, w: &WorldState, monitored: bool) -> anyhow::Result<()> {
+    fn world(&mut self, w: &WorldState, monitored: bool) -> anyhow::Result<()> {
         self.write(self.ids.world, w.truth_stamp_ns, &WorldMsg::from(w))?;
         if monitored {
             let stamp = foxglove_time(w.truth_stamp_ns.saturating_sub(self.epoch_ns));
@@ -469,21 +468,21 @@ impl Recorder {
         Ok(())
     }
 
-    pub fn estimate(&mut self, e: &Estimate) -> anyhow::Result<()> {
+    fn estimate(&mut self, e: &Estimate) -> anyhow::Result<()> {
         let Some(&channel) = self.ids.estimates.get(e.robot_id as usize) else {
             return Ok(());
         };
         self.write(channel, e.publish_stamp_ns, &EstimateMsg::from(e))
     }
 
-    pub fn control(&mut self, c: &Control) -> anyhow::Result<()> {
+    fn control(&mut self, c: &Control) -> anyhow::Result<()> {
         let Some(&channel) = self.ids.controls.get(c.robot_id as usize) else {
             return Ok(());
         };
         self.write(channel, c.publish_stamp_ns, &ControlMsg::from(c))
     }
 
-    pub fn status(&mut self, s: &AgentStatus) -> anyhow::Result<()> {
+    fn status(&mut self, s: &AgentStatus) -> anyhow::Result<()> {
         let Some(&channel) = self.ids.statuses.get(s.robot_id as usize) else {
             return Ok(());
         };
@@ -491,11 +490,11 @@ impl Recorder {
         self.write(channel, s.stamp_ns, &msg)
     }
 
-    pub fn look(&mut self, now_ns: u64, look: &Look) -> anyhow::Result<()> {
+    fn look(&mut self, now_ns: u64, look: &Look) -> anyhow::Result<()> {
         self.write(self.ids.look, now_ns, look)
     }
 
-    pub fn attach(&mut self, name: &str, media_type: &str, data: &[u8]) -> anyhow::Result<()> {
+    fn attach(&mut self, name: &str, media_type: &str, data: &[u8]) -> anyhow::Result<()> {
         self.writer.attach(&mcap::Attachment {
             log_time: 0,
             create_time: 0,
@@ -507,12 +506,110 @@ impl Recorder {
     }
 
     /// Writes the end of the run and closes the file.
-    pub fn finish(mut self, now_ns: u64, end: &RunEnd) -> anyhow::Result<PathBuf> {
+    fn finish(mut self, now_ns: u64, end: &RunEnd) -> anyhow::Result<PathBuf> {
         self.write(self.ids.end, now_ns, end)?;
         self.writer.finish()?;
         let mut inner = self.writer.into_inner();
         inner.flush()?;
         Ok(self.path)
+    }
+}
+
+/// One thing to record, handed to the writer thread.
+enum Entry {
+    World(Box<WorldState>, bool),
+    Estimate(Box<Estimate>),
+    Control(Control),
+    Status(Box<AgentStatus>),
+    Look(u64, Look),
+    Attach(String, String, Vec<u8>),
+}
+
+/// Writes `run.mcap` as the run goes, on a thread of its own so that encoding and compressing
+/// never hold up the launcher's look (in lockstep the whole group waits for it). Messages are
+/// written in the order the launcher saw them, which is the order `caging report` replays them
+/// in; nothing is dropped (the hand-over blocks when the writer falls behind).
+pub struct Recorder {
+    tx: crossbeam_channel::Sender<Entry>,
+    end_tx: crossbeam_channel::Sender<(u64, RunEnd)>,
+    handle: std::thread::JoinHandle<anyhow::Result<PathBuf>>,
+}
+
+impl Recorder {
+    pub fn create(
+        path: &Path,
+        robot_count: usize,
+        epoch_ns: u64,
+        metadata: BTreeMap<String, String>,
+    ) -> anyhow::Result<Self> {
+        let mut writer = McapWriter::create(path, robot_count, epoch_ns, metadata)?;
+        let (tx, rx) = crossbeam_channel::bounded::<Entry>(4096);
+        let (end_tx, end_rx) = crossbeam_channel::bounded::<(u64, RunEnd)>(1);
+        let handle = std::thread::Builder::new()
+            .name("recorder".into())
+            .spawn(move || {
+                for entry in rx.iter() {
+                    match entry {
+                        Entry::World(w, monitored) => writer.world(&w, monitored)?,
+                        Entry::Estimate(e) => writer.estimate(&e)?,
+                        Entry::Control(c) => writer.control(&c)?,
+                        Entry::Status(s) => writer.status(&s)?,
+                        Entry::Look(now_ns, look) => writer.look(now_ns, &look)?,
+                        Entry::Attach(name, media, data) => writer.attach(&name, &media, &data)?,
+                    }
+                }
+                let (now_ns, end) = end_rx
+                    .recv()
+                    .context("the run ended without its end being recorded")?;
+                writer.finish(now_ns, &end)
+            })?;
+        Ok(Self { tx, end_tx, handle })
+    }
+
+    fn send(&self, entry: Entry) -> anyhow::Result<()> {
+        // A closed channel means the writer thread failed; `finish` reports why.
+        self.tx
+            .send(entry)
+            .map_err(|_| anyhow::anyhow!("the recording's writer stopped (see the end of the run)"))
+    }
+
+    /// A world state; on monitored ticks also the Foxglove poses.
+    pub fn world(&self, w: &WorldState, monitored: bool) -> anyhow::Result<()> {
+        self.send(Entry::World(Box::new(*w), monitored))
+    }
+
+    pub fn estimate(&self, e: &Estimate) -> anyhow::Result<()> {
+        self.send(Entry::Estimate(Box::new(*e)))
+    }
+
+    pub fn control(&self, c: &Control) -> anyhow::Result<()> {
+        self.send(Entry::Control(*c))
+    }
+
+    pub fn status(&self, s: &AgentStatus) -> anyhow::Result<()> {
+        self.send(Entry::Status(Box::new(*s)))
+    }
+
+    pub fn look(&self, now_ns: u64, look: &Look) -> anyhow::Result<()> {
+        self.send(Entry::Look(now_ns, look.clone()))
+    }
+
+    pub fn attach(&self, name: &str, media_type: &str, data: &[u8]) -> anyhow::Result<()> {
+        self.send(Entry::Attach(
+            name.to_string(),
+            media_type.to_string(),
+            data.to_vec(),
+        ))
+    }
+
+    /// Records the end of the run, waits for the writer and closes the file.
+    pub fn finish(self, now_ns: u64, end: &RunEnd) -> anyhow::Result<PathBuf> {
+        let _ = self.end_tx.send((now_ns, end.clone()));
+        drop(self.tx);
+        match self.handle.join() {
+            Ok(result) => result,
+            Err(_) => bail!("the recording's writer thread panicked"),
+        }
     }
 }
 

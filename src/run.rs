@@ -303,12 +303,12 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
         );
     }
 
-    let mut recorder = {
+    let recorder = {
         let mut metadata = std::collections::BTreeMap::new();
         metadata.insert("run_id".to_string(), run_id.clone());
         metadata.insert("scenario".to_string(), scenario.name.clone());
         metadata.insert("mode".to_string(), format!("{mode:?}").to_lowercase());
-        let mut r = Recorder::create(&out.join("run.mcap"), n, start_ns, metadata)?;
+        let r = Recorder::create(&out.join("run.mcap"), n, start_ns, metadata)?;
         r.attach(
             "scenario.toml",
             "application/toml",

@@ -21,6 +21,10 @@ pub struct SoakArgs {
     /// Folder for the trials' run folders and soak.json.
     #[arg(long, default_value = "runs/soak")]
     pub out: PathBuf,
+    /// Run the trials in realtime (kills land on the wall clock) or lockstep (each trial
+    /// replays exactly; detection times are then simulated).
+    #[arg(long, value_enum, default_value_t = crate::run::RunMode::Realtime)]
+    pub mode: crate::run::RunMode,
 }
 
 #[derive(Debug, Serialize)]
@@ -37,6 +41,7 @@ struct Trial {
 
 #[derive(Debug, Serialize)]
 struct Summary {
+    mode: crate::run::RunMode,
     scenario: String,
     trials: u64,
     kills_per_trial: usize,
@@ -74,6 +79,8 @@ fn run_trial(exe: &Path, args: &SoakArgs, seed: u64, time_limit_s: f64) -> anyho
         .arg(format!("{seed}:{}", args.kills))
         .arg("--out")
         .arg(&dir)
+        .arg("--mode")
+        .arg(format!("{:?}", args.mode).to_lowercase())
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()?;
@@ -168,6 +175,7 @@ pub fn run(args: SoakArgs) -> anyhow::Result<i32> {
         .sum();
     let summary = Summary {
         scenario: args.scenario.display().to_string(),
+        mode: args.mode,
         trials: args.trials,
         kills_per_trial: args.kills,
         successes,

@@ -29,6 +29,9 @@ use crate::scenario::ResolvedScenario;
 /// How long a waiting process sleeps at most before it checks for termination again.
 pub const POLL_SLICE: Duration = Duration::from_millis(20);
 
+/// How long a waiting process polls before it blocks.
+pub const SPIN: Duration = Duration::from_micros(50);
+
 /// How often a participant repeats READY before tick 0.
 pub const READY_REPEAT: Duration = Duration::from_millis(10);
 
@@ -139,7 +142,27 @@ impl Wake {
 
     /// Sleeps until notified or `timeout` passes; consumes every pending notification.
     /// A signal (SIGTERM asking this process to stop) ends the wait early, without error.
+    ///
+    /// Polls for [`SPIN`] first: the answer usually comes within microseconds, and waking a
+    /// blocked process on an idle virtual CPU costs far more than that.
     pub fn wait(&self, timeout: Duration) -> Result<(), PortError> {
+        let spin_until = std::time::Instant::now() + SPIN.min(timeout);
+        loop {
+            match self.listener.try_wait(|_| {}) {
+                Ok(0) => {}
+                Ok(_) => return Ok(()),
+                Err(e) => {
+                    return Err(PortError::Wait {
+                        service: self.service.clone(),
+                        reason: format!("{e:?}"),
+                    });
+                }
+            }
+            if std::time::Instant::now() >= spin_until {
+                break;
+            }
+            std::thread::yield_now();
+        }
         match self.listener.timed_wait(|_| {}, timeout) {
             Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
             Err(e) => Err(PortError::Wait {
