@@ -199,7 +199,7 @@ impl Monitor {
         self.uncaged_since_s
     }
 
-    /// `Some(reason)` once the object reached the goal.
+    /// The sim time (s) at which the object reached the goal, once it has.
     pub fn goal_reached(&self) -> Option<f64> {
         self.time_to_goal
     }

@@ -613,10 +613,9 @@ impl Recorder {
     }
 }
 
-/// A message read back from a recording, in file order.
+/// A message read back from a recording, in file order (those the report is built from).
 pub enum Recorded {
     World(Box<WorldState>),
-    Estimate(Box<Estimate>),
     Control(Control),
     Status(AgentStatus),
     Look(Look),
@@ -691,16 +690,8 @@ impl Recording {
             } else if topic.starts_with("/status/") {
                 let msg: StatusMsg = serde_json::from_slice(data).with_context(parse_error)?;
                 Recorded::Status(msg.to_sample().with_context(parse_error)?)
-            } else if topic.starts_with("/estimate/") {
-                let msg: EstimateMsg = serde_json::from_slice(data).with_context(parse_error)?;
-                let mut e = Estimate::ZERO;
-                e.sequence = msg.sequence;
-                e.robot_id = msg.robot_id;
-                e.publish_stamp_ns = msg.publish_stamp_ns;
-                e.truth_stamp_ns = msg.truth_stamp_ns;
-                Recorded::Estimate(Box::new(e))
             } else {
-                continue; // the Foxglove views carry nothing the report needs
+                continue; // estimates and the Foxglove views: nothing the report needs
             };
             messages.push(recorded);
         }

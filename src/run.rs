@@ -691,7 +691,6 @@ pub fn report_from_recording(recording_path: &Path, out: &Path) -> anyhow::Resul
             Recorded::World(w) => monitor.world(w),
             Recorded::Status(s) => monitor.status(s),
             Recorded::Control(c) => monitor.control(c),
-            Recorded::Estimate(_) => {}
             Recorded::End(e) => end = Some(e.clone()),
         }
     }

@@ -93,11 +93,13 @@ pub fn run(
     let limits = Limits::for_robots(n as u32);
     let name = node_name(robot);
     let node = create_node(namespace, &name)?;
-    let mut estimates =
-        Subscriber::<Estimate>::create(&node, namespace, Topic::Estimate(robot as u32), limits)?;
-    let controls = Publisher::<Control>::create(&node, namespace, Topic::Control(robot as u32))?;
-    let status_out = Publisher::<AgentStatus>::create(&node, namespace, Topic::Status)?;
-    let mut statuses = Subscriber::<AgentStatus>::create(&node, namespace, Topic::Status, limits)?;
+    let mut data = DataPorts {
+        estimates: Subscriber::create(&node, namespace, Topic::Estimate(robot as u32), limits)?,
+        statuses: Subscriber::create(&node, namespace, Topic::Status, limits)?,
+        controls: Publisher::create(&node, namespace, Topic::Control(robot as u32))?,
+        status_out: Publisher::create(&node, namespace, Topic::Status)?,
+        rejected_before: 0,
+    };
 
     let dead: Arc<Vec<AtomicBool>> = Arc::new((0..n).map(|_| AtomicBool::new(false)).collect());
     // In lockstep, world-sim alone decides who is lost (on a tick, the same in every run).
@@ -143,10 +145,7 @@ pub fn run(
             &mut agent,
             &mut rt,
             &mut ports,
-            &mut estimates,
-            &mut statuses,
-            &controls,
-            &status_out,
+            &mut data,
             period_ticks,
             rate_hz,
         )?;
@@ -154,15 +153,7 @@ pub fn run(
         exit
     } else {
         let mut agent = Agent::new(resolved, robot, monotonic_ns())?;
-        let exit = run_realtime(
-            &mut agent,
-            &mut rt,
-            &mut estimates,
-            &mut statuses,
-            &controls,
-            &status_out,
-            &dead,
-        )?;
+        let exit = run_realtime(&mut agent, &mut rt, &mut data, &dead)?;
         gaps_noticed = agent.gaps_noticed();
         exit
     };
@@ -189,8 +180,8 @@ pub fn run(
             name,
             loop_summary: summary,
             histograms,
-            rejected_estimates: estimates.rejected(),
-            rejected_statuses: statuses.rejected(),
+            rejected_estimates: data.estimates.rejected(),
+            rejected_statuses: data.statuses.rejected(),
             gaps_noticed,
             telemetry_overruns,
         };
@@ -201,45 +192,67 @@ pub fn run(
 }
 
 /// The real-time loop: wake on the period, act on the newest samples.
+/// The agent's data ports, the same in both modes.
+struct DataPorts {
+    estimates: Subscriber<Estimate>,
+    statuses: Subscriber<AgentStatus>,
+    controls: Publisher<Control>,
+    status_out: Publisher<AgentStatus>,
+    /// Estimates rejected by validation up to the last cycle.
+    rejected_before: u64,
+}
+
+impl DataPorts {
+    /// Runs the agent's cycle at `now` on what it has taken in, and publishes its Control and
+    /// Status.
+    fn act(
+        &mut self,
+        agent: &mut Agent,
+        rt: &RtLoop,
+        now: u64,
+        wake_late_ns: u64,
+        last_action: OverrunAction,
+    ) -> anyhow::Result<()> {
+        let rejected_now = self.estimates.rejected();
+        let mut loop_stats = rt.stats();
+        loop_stats.rejected_samples = rejected_now + self.statuses.rejected();
+        let out = agent.cycle(
+            now,
+            wake_late_ns,
+            last_action,
+            rejected_now > self.rejected_before,
+            loop_stats,
+        );
+        self.rejected_before = rejected_now;
+        self.controls.publish(&out.control)?;
+        self.status_out.publish(&out.status)?;
+        Ok(())
+    }
+}
+
 fn run_realtime(
     agent: &mut Agent,
     rt: &mut RtLoop,
-    estimates: &mut Subscriber<Estimate>,
-    statuses: &mut Subscriber<AgentStatus>,
-    controls: &Publisher<Control>,
-    status_out: &Publisher<AgentStatus>,
+    data: &mut DataPorts,
     dead: &[AtomicBool],
 ) -> anyhow::Result<Exit> {
     let mut last_action = OverrunAction::None;
-    let mut rejected_before = 0;
     let exit = loop {
         let cycle = rt.wait_for_next_cycle();
         if shutdown::termination_requested() {
             break Exit::Terminated;
         }
         let now = monotonic_ns();
-        if let Some(estimate) = estimates.latest()? {
+        if let Some(estimate) = data.estimates.latest()? {
             agent.on_estimate(&estimate, now);
         }
-        statuses.for_each(|s| agent.on_status(s))?;
+        data.statuses.for_each(|s| agent.on_status(s))?;
         for (k, flag) in dead.iter().enumerate() {
             if flag.load(Ordering::Relaxed) {
                 agent.on_teammate_dead(k);
             }
         }
-        let rejected_now = estimates.rejected();
-        let mut loop_stats = rt.stats();
-        loop_stats.rejected_samples = rejected_now + statuses.rejected();
-        let out = agent.cycle(
-            now,
-            cycle.wake_late_ns,
-            last_action,
-            rejected_now > rejected_before,
-            loop_stats,
-        );
-        rejected_before = rejected_now;
-        controls.publish(&out.control)?;
-        status_out.publish(&out.status)?;
+        data.act(agent, rt, now, cycle.wake_late_ns, last_action)?;
         last_action = rt.end_cycle();
         if last_action == OverrunAction::Abort {
             break Exit::OverrunAbort;
@@ -285,15 +298,11 @@ impl LockstepPorts {
 /// cycle: whether they arrived yet is a race, and acting on them would make runs differ.
 /// Compute time is still measured against the budget; overruns are counted, not acted on
 /// (acting would make the run depend on the machine's load).
-#[allow(clippy::too_many_arguments)] // the ports `run` built
 fn run_lockstep(
     agent: &mut Agent,
     rt: &mut RtLoop,
     ports: &mut LockstepPorts,
-    estimates: &mut Subscriber<Estimate>,
-    statuses: &mut Subscriber<AgentStatus>,
-    controls: &Publisher<Control>,
-    status_out: &Publisher<AgentStatus>,
+    data: &mut DataPorts,
     period_ticks: u64,
     rate_hz: f64,
 ) -> anyhow::Result<Exit> {
@@ -301,7 +310,6 @@ fn run_lockstep(
     let mut started = false;
     let mut last_ready = Instant::now() - lockstep::READY_REPEAT;
     let mut last_tick: Option<u64> = None;
-    let mut rejected_before = 0;
     while !shutdown::termination_requested() {
         if !started && last_ready.elapsed() >= lockstep::READY_REPEAT {
             ports
@@ -325,7 +333,7 @@ fn run_lockstep(
         last_tick = Some(ack.tick);
         rt.begin_cycle();
         let now = lockstep::tick_ns(ack.tick, rate_hz);
-        if let Some(estimate) = estimates.latest()? {
+        if let Some(estimate) = data.estimates.latest()? {
             agent.on_estimate(&estimate, now);
         }
         for slot in held.iter_mut() {
@@ -333,31 +341,18 @@ fn run_lockstep(
                 agent.on_status(&s);
             }
         }
-        statuses.for_each(|s| {
+        data.statuses.for_each(|s| {
             if s.stamp_ns < now {
                 agent.on_status(s);
             } else if let Some(slot) = held.get_mut(s.robot_id as usize) {
                 *slot = Some(*s);
             }
         })?;
-        for k in 0..MAX_ROBOTS.min(64) {
-            if ack.lost_mask & (1 << k) != 0 {
-                agent.on_teammate_dead(k);
-            }
+        // The mask is one u64: lockstep runs at most 64 robots (MAX_ROBOTS).
+        for k in (0..MAX_ROBOTS).filter(|k| (ack.lost_mask >> k) & 1 == 1) {
+            agent.on_teammate_dead(k);
         }
-        let rejected_now = estimates.rejected();
-        let mut loop_stats = rt.stats();
-        loop_stats.rejected_samples = rejected_now + statuses.rejected();
-        let out = agent.cycle(
-            now,
-            0,
-            OverrunAction::None,
-            rejected_now > rejected_before,
-            loop_stats,
-        );
-        rejected_before = rejected_now;
-        controls.publish(&out.control)?;
-        status_out.publish(&out.status)?;
+        data.act(agent, rt, now, 0, OverrunAction::None)?;
         ports.acks.publish(&StepAck::new(ack.tick, ports.robot))?;
         ports.wake_world.wake();
         rt.end_cycle();

@@ -62,8 +62,7 @@ pub fn run(
     config.wake_slack = Some(period * 3);
     let mut rt = RtLoop::new(config).context("starting the loop")?;
     let start_ns = monotonic_ns();
-    let mut publish_errors = 0u64;
-    let mut corrupted = 0u64;
+    let mut counts = FrameCounts::default();
     tracing::info!(
         run_id = namespace.run_id(),
         robots = n,
@@ -83,17 +82,11 @@ pub fn run(
             .for_each(|state| estimator.push_truth(state))
             .context("receiving WorldState")?;
         if estimator.poll_frame(&mut out).is_some() {
-            for (estimate, publisher) in out.iter_mut().zip(&publishers) {
+            let stamp = || {
                 let now = monotonic_ns();
-                estimate.publish_stamp_ns = now;
-                let elapsed_s = now.saturating_sub(start_ns) as f64 * 1e-9;
-                if apply_corruption(corruption, elapsed_s, estimate) {
-                    corrupted += 1;
-                }
-                if publisher.publish(estimate).is_err() {
-                    publish_errors += 1;
-                }
-            }
+                (now, now.saturating_sub(start_ns) as f64 * 1e-9)
+            };
+            publish_frame(&mut out, &publishers, corruption, stamp, &mut counts);
         }
         rt.end_cycle();
     }
@@ -108,8 +101,8 @@ pub fn run(
         frames_inexact = stats.frames_inexact,
         frames_without_truth = stats.frames_without_truth,
         object_solve_failures = stats.object_solve_failures,
-        corrupted,
-        publish_errors,
+        corrupted = counts.corrupted,
+        publish_errors = counts.publish_errors,
         cycles = summary.cycles,
         overruns = summary.overruns,
         missed_deadlines = summary.missed_deadlines,
@@ -146,8 +139,7 @@ fn run_lockstep(
         .collect::<Result<Vec<_>, _>>()?;
     let period = Duration::from_secs_f64(1.0 / rate_hz);
     let mut rt = RtLoop::new(RtConfig::new(period, period / 2)).context("starting the loop")?;
-    let mut publish_errors = 0u64;
-    let mut corrupted = 0u64;
+    let mut counts = FrameCounts::default();
     let mut started = false;
     let mut last_ready = std::time::Instant::now() - lockstep::READY_REPEAT;
     tracing::info!(
@@ -169,15 +161,8 @@ fn run_lockstep(
                 estimator.push_truth(state);
                 let now = lockstep::tick_ns(state.tick, rate_hz);
                 if estimator.poll_frame(out).is_some() {
-                    for (estimate, publisher) in out.iter_mut().zip(publishers) {
-                        estimate.publish_stamp_ns = now;
-                        if apply_corruption(corruption, now as f64 * 1e-9, estimate) {
-                            corrupted += 1;
-                        }
-                        if publisher.publish(estimate).is_err() {
-                            publish_errors += 1;
-                        }
-                    }
+                    let stamp = || (now, now as f64 * 1e-9);
+                    publish_frame(out, publishers, corruption, stamp, &mut counts);
                 }
                 let mut ack = StepAck::new(state.tick, StepAck::VISION);
                 for (i, robot) in state.robots().iter().enumerate() {
@@ -186,7 +171,7 @@ fn run_lockstep(
                     }
                 }
                 if acks.publish(&ack).is_err() {
-                    publish_errors += 1;
+                    counts.publish_errors += 1;
                 }
                 for (waker, period) in wake_agents.iter().zip(&periods) {
                     if lockstep::is_due(state.tick, *period) {
@@ -204,10 +189,37 @@ fn run_lockstep(
         truths = stats.truths_received,
         truths_rejected = world.rejected(),
         frames = stats.frames_published,
-        corrupted,
-        publish_errors,
+        corrupted = counts.corrupted,
+        publish_errors = counts.publish_errors,
         compute_p99_us = summary.compute_us.p99,
         "vision-stub stopped"
     );
     Ok(())
+}
+
+#[derive(Debug, Default)]
+struct FrameCounts {
+    corrupted: u64,
+    publish_errors: u64,
+}
+
+/// Stamps each robot's estimate of a frame with `stamp()` (publish time, seconds since start),
+/// corrupts it when a window says so, and publishes it.
+fn publish_frame(
+    frame: &mut [Estimate],
+    publishers: &[Publisher<Estimate>],
+    corruption: &[CorruptionWindow],
+    mut stamp: impl FnMut() -> (u64, f64),
+    counts: &mut FrameCounts,
+) {
+    for (estimate, publisher) in frame.iter_mut().zip(publishers) {
+        let (publish_ns, elapsed_s) = stamp();
+        estimate.publish_stamp_ns = publish_ns;
+        if apply_corruption(corruption, elapsed_s, estimate) {
+            counts.corrupted += 1;
+        }
+        if publisher.publish(estimate).is_err() {
+            counts.publish_errors += 1;
+        }
+    }
 }
