@@ -730,3 +730,122 @@ impl Recording {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::report::Outcome;
+    use crate::run::RunMode;
+
+    /// `caging report` is only honest if every recorded number reads back bit for bit: a
+    /// one-ulp change can move a distance across a threshold and change the report.
+    #[test]
+    fn recorded_numbers_read_back_bit_for_bit() {
+        let dir = std::env::temp_dir().join(format!("caging-rec-unit-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("run.mcap");
+        // Values whose shortest decimal form has 17 digits: the hard case for a float parser.
+        let mut state: u64 = 0x9E37_79B9_7F4A_7C15;
+        let mut awkward = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state as f64 / u64::MAX as f64) * 10.0 - 5.0
+        };
+        let recorder = Recorder::create(&path, 2, 0, BTreeMap::new()).unwrap();
+        let mut worlds = Vec::new();
+        let mut statuses = Vec::new();
+        for tick in 0..200u64 {
+            let mut w = WorldState::ZERO;
+            w.tick = tick;
+            w.sim_time_ns = tick * 1_000_000;
+            w.object_pose = Pose2 {
+                x: awkward(),
+                y: awkward(),
+                theta: awkward(),
+            };
+            w.robot_count = 2;
+            for r in &mut w.robots[..2] {
+                r.pose = Pose2 {
+                    x: awkward(),
+                    y: awkward(),
+                    theta: awkward(),
+                };
+                r.twist = Twist2 {
+                    vx: awkward(),
+                    vy: awkward(),
+                    omega: awkward(),
+                };
+                r.alive = 1;
+                r.present = 1;
+            }
+            recorder.world(&w, tick % 10 == 0).unwrap();
+            worlds.push(w);
+            let mut s = AgentStatus::ZERO;
+            s.sequence = tick;
+            s.stamp_ns = tick * 1_000_000;
+            s.margin_left = awkward();
+            s.margin_right = awkward();
+            s.winding_margin = awkward();
+            recorder.status(&s).unwrap();
+            statuses.push(s);
+        }
+        let end = RunEnd {
+            outcome: Outcome::GoalReached,
+            reason: "test".into(),
+            run_id: "unit".into(),
+            mode: RunMode::Realtime,
+            wall_time_s: awkward().abs(),
+            processes: Vec::new(),
+            leftover_shm: Vec::new(),
+        };
+        recorder.finish(200_000_000, &end).unwrap();
+
+        let recording = Recording::read(&path).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        let read_worlds: Vec<&WorldState> = recording
+            .messages
+            .iter()
+            .filter_map(|m| match m {
+                Recorded::World(w) => Some(w.as_ref()),
+                _ => None,
+            })
+            .collect();
+        let read_statuses: Vec<&AgentStatus> = recording
+            .messages
+            .iter()
+            .filter_map(|m| match m {
+                Recorded::Status(s) => Some(s),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(read_worlds.len(), worlds.len());
+        assert_eq!(read_statuses.len(), statuses.len());
+        let bits = |p: &Pose2| [p.x.to_bits(), p.y.to_bits(), p.theta.to_bits()];
+        for (read, written) in read_worlds.iter().zip(&worlds) {
+            assert_eq!(bits(&read.object_pose), bits(&written.object_pose));
+            for (a, b) in read.robots().iter().zip(written.robots()) {
+                assert_eq!(bits(&a.pose), bits(&b.pose), "tick {}", written.tick);
+                assert_eq!(a.twist.vx.to_bits(), b.twist.vx.to_bits());
+                assert_eq!(a.twist.omega.to_bits(), b.twist.omega.to_bits());
+            }
+        }
+        for (read, written) in read_statuses.iter().zip(&statuses) {
+            assert_eq!(read.margin_left.to_bits(), written.margin_left.to_bits());
+            assert_eq!(read.margin_right.to_bits(), written.margin_right.to_bits());
+            assert_eq!(
+                read.winding_margin.to_bits(),
+                written.winding_margin.to_bits()
+            );
+        }
+        let read_end = recording
+            .messages
+            .iter()
+            .find_map(|m| match m {
+                Recorded::End(e) => Some(e),
+                _ => None,
+            })
+            .unwrap();
+        assert_eq!(read_end.wall_time_s.to_bits(), end.wall_time_s.to_bits());
+    }
+}

@@ -13,6 +13,36 @@ fn json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
+/// Where two JSON documents differ, one line per differing leaf, so a failure names the field.
+fn json_differences(path: &str, a: &serde_json::Value, b: &serde_json::Value) -> Vec<String> {
+    use serde_json::Value;
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            let mut keys: Vec<&String> = x.keys().chain(y.keys()).collect();
+            keys.sort();
+            keys.dedup();
+            keys.into_iter()
+                .flat_map(|k| {
+                    let null = Value::Null;
+                    json_differences(
+                        &format!("{path}.{k}"),
+                        x.get(k).unwrap_or(&null),
+                        y.get(k).unwrap_or(&null),
+                    )
+                })
+                .collect()
+        }
+        (Value::Array(x), Value::Array(y)) if x.len() == y.len() => x
+            .iter()
+            .zip(y)
+            .enumerate()
+            .flat_map(|(i, (p, q))| json_differences(&format!("{path}[{i}]"), p, q))
+            .collect(),
+        _ if a == b => Vec::new(),
+        _ => vec![format!("{path}: {a} vs {b}")],
+    }
+}
+
 /// `caging report` on the recording gives back the run's report.json and trace.csv exactly.
 fn assert_report_rebuilds(out: &Path, recording_arg: &Path) {
     let rebuilt = out.join("rebuilt");
@@ -30,9 +60,15 @@ fn assert_report_rebuilds(out: &Path, recording_arg: &Path) {
         "{}",
         String::from_utf8_lossy(&output.stderr)
     );
-    assert_eq!(
-        json(&out.join("report.json")),
-        json(&rebuilt.join("report.json"))
+    let differences = json_differences(
+        "",
+        &json(&out.join("report.json")),
+        &json(&rebuilt.join("report.json")),
+    );
+    assert!(
+        differences.is_empty(),
+        "the rebuilt report.json differs (run, rebuilt):\n{}",
+        differences.join("\n")
     );
     assert!(
         std::fs::read(out.join("trace.csv")).unwrap()
