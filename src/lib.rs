@@ -5,6 +5,7 @@
 pub mod bench;
 pub mod faults;
 pub mod monitor;
+pub mod observation;
 pub mod plots;
 pub mod recording;
 pub mod report;

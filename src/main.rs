@@ -4,7 +4,9 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use caging::faults::{FaultKind, parse_chaos, parse_kill, parse_timed};
-use caging::run::{RunMode, RunOptions, default_out_dir, run};
+use caging::report::RunMode;
+use caging::run::{RunOptions, run};
+use caging_runtime::namespace::default_run_dir;
 use caging_runtime::{ResolvedScenario, Scenario, shutdown};
 use clap::{Parser, Subcommand};
 
@@ -241,7 +243,7 @@ fn main() -> ExitCode {
             }
             let out = args
                 .out
-                .unwrap_or_else(|| default_out_dir(&resolved.scenario.name));
+                .unwrap_or_else(|| default_run_dir(&resolved.scenario.name));
             match run(RunOptions {
                 resolved,
                 out,

@@ -11,14 +11,13 @@ use caging_runtime::rt_loop::{Percentiles, percentiles_us};
 use caging_runtime::scenario::DeadRobotPolicy;
 use caging_runtime::{AgentStatus, Control, ResolvedScenario, WorldState};
 use glam::DVec2;
-use serde::{Deserialize, Serialize};
 
 use crate::faults::{FaultKind, FaultSpec};
+use crate::observation::RunEnd;
 use crate::report::{
-    AgentEntry, ClosureStats, FaultRecord, LatencyStats, Outcome, ProcessEntry, Report, TraceRobot,
+    AgentEntry, ClosureStats, FaultRecord, LatencyStats, Outcome, Report, RunMode, TraceRobot,
     TraceRow,
 };
-use crate::run::RunMode;
 
 /// Truth is monitored, and the trace written, on every this-many-th physics tick at most
 /// (100 Hz at the default 1 kHz world).
@@ -35,18 +34,6 @@ pub fn monitor_every(resolved: &ResolvedScenario) -> u64 {
 
 pub fn robot_index(name: &str) -> Option<usize> {
     name.strip_prefix("robot-").and_then(|i| i.parse().ok())
-}
-
-/// How a run ended, as the launcher saw it: everything in the report the monitor cannot know.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct RunEnd {
-    pub outcome: Outcome,
-    pub reason: String,
-    pub run_id: String,
-    pub mode: RunMode,
-    pub wall_time_s: f64,
-    pub processes: Vec<ProcessEntry>,
-    pub leftover_shm: Vec<String>,
 }
 
 /// Per fault, what the monitor learns as the run goes.

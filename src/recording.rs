@@ -25,24 +25,7 @@ use caging_runtime::{
 use serde::{Deserialize, Serialize};
 
 use crate::faults::FaultSpec;
-use crate::monitor::RunEnd;
-
-/// What the launcher did or saw outside the samples, in order.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
-pub enum Look {
-    /// A look begins at `now_ns` (the clock the run's stamps use).
-    Begin { now_ns: u64 },
-    /// Fault number `fault` (in `faults.json`) was injected; `running[i]`: agent i's process
-    /// was running and not stopped just after.
-    FaultInjected {
-        fault: usize,
-        target: String,
-        running: Vec<bool>,
-    },
-    /// The look ends; `running[i]`: agent i's process was running and not stopped.
-    End { running: Vec<bool> },
-}
+use crate::observation::{Look, RunEnd};
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct WorldMsg {
@@ -735,7 +718,7 @@ impl Recording {
 mod tests {
     use super::*;
     use crate::report::Outcome;
-    use crate::run::RunMode;
+    use crate::report::RunMode;
 
     /// `caging report` is only honest if every recorded number reads back bit for bit: a
     /// one-ulp change can move a distance across a threshold and change the report.

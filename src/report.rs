@@ -8,6 +8,27 @@ use serde::{Deserialize, Serialize};
 
 use crate::faults::FaultKind;
 
+/// How the group keeps time (docs/architecture.md, section 3).
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    clap::ValueEnum,
+    serde::Serialize,
+    serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum RunMode {
+    /// Every process on the monotonic clock at its own rate.
+    #[default]
+    Realtime,
+    /// Deterministic: each tick waits for every answer, and runs as fast as the CPU allows.
+    Lockstep,
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Outcome {
@@ -81,7 +102,7 @@ pub struct FaultRecord {
     pub object_moved_before_recaged_m: Option<f64>,
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ProcessEntry {
     pub name: String,
     pub pid: i32,
@@ -95,7 +116,7 @@ pub struct Report {
     pub reason: String,
     pub run_id: String,
     #[serde(default)]
-    pub mode: crate::run::RunMode,
+    pub mode: RunMode,
     pub wall_time_s: f64,
     pub sim_time_s: f64,
     pub time_to_goal_s: Option<f64>,

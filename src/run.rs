@@ -16,9 +16,10 @@ use caging_runtime::{
 };
 
 use crate::faults::{FaultKind, FaultSpec};
-use crate::monitor::{Monitor, RunEnd, monitor_every, robot_index};
-use crate::recording::{Look, Recorded, Recorder, Recording};
-use crate::report::{Outcome, ProcessEntry, Report, TraceRow, write_trace};
+use crate::monitor::{Monitor, monitor_every, robot_index};
+use crate::observation::{Look, RunEnd};
+use crate::recording::{Recorded, Recorder, Recording};
+use crate::report::{Outcome, ProcessEntry, Report, RunMode, TraceRow, write_trace};
 use crate::supervisor::Supervisor;
 
 /// After first closure, the truth monitor finding the object uncaged this long ends the run.
@@ -36,27 +37,6 @@ pub struct RunOptions {
     pub mode: RunMode,
     /// Lockstep: wall-clock wait for a due agent's answer before world-sim counts it lost.
     pub step_deadline_ms: u64,
-}
-
-/// How the group keeps time (DESIGN.md section 3).
-#[derive(
-    Debug,
-    Clone,
-    Copy,
-    PartialEq,
-    Eq,
-    Default,
-    clap::ValueEnum,
-    serde::Serialize,
-    serde::Deserialize,
-)]
-#[serde(rename_all = "lowercase")]
-pub enum RunMode {
-    /// Every process on the monotonic clock at its own rate.
-    #[default]
-    Realtime,
-    /// Deterministic: each tick waits for every answer, and runs as fast as the CPU allows.
-    Lockstep,
 }
 
 /// The launcher's lockstep ports: world-sim stops at the gate of every monitor tick until
@@ -107,83 +87,6 @@ impl GateSync {
     }
 }
 
-/// The default run folder: `runs/<UTC timestamp>-<scenario name>`.
-pub fn default_out_dir(scenario_name: &str) -> PathBuf {
-    let secs = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs());
-    let (days, rem) = (secs / 86_400, secs % 86_400);
-    // Civil date from days since 1970 (Howard Hinnant's algorithm).
-    let z = days as i64 + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    let safe: String = scenario_name
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect();
-    PathBuf::from("runs").join(format!(
-        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}-{safe}",
-        rem / 3600,
-        rem % 3600 / 60,
-        rem % 60
-    ))
-}
-
-/// Removes what earlier runs left when their launcher was killed: a run whose launcher PID
-/// (encoded in its run id) is gone and which has no live node.
-pub fn clean_stale_runs() {
-    let Ok(dir) = std::fs::read_dir(caging_runtime::namespace::ROOT_BASE) else {
-        return;
-    };
-    for entry in dir.filter_map(|e| e.ok()) {
-        let run_id = entry.file_name().to_string_lossy().to_string();
-        let Some(pid) = run_id
-            .strip_prefix('r')
-            .and_then(|r| r.split('x').next())
-            .and_then(|p| p.parse::<u32>().ok())
-        else {
-            continue;
-        };
-        if Path::new(&format!("/proc/{pid}")).exists() {
-            continue;
-        }
-        let Ok(namespace) = RunNamespace::new(&run_id) else {
-            continue;
-        };
-        // A node list that cannot be read (a process killed while it was creating its node
-        // leaves a half-written entry) counts as nobody alive: with the launcher gone, its
-        // children were killed with it (PR_SET_PDEATHSIG).
-        let any_alive = match liveliness::list_nodes(&namespace) {
-            Ok(nodes) => nodes.iter().any(|n| n.alive),
-            Err(e) => {
-                tracing::info!(
-                    run_id,
-                    "stale run's node list unreadable ({e}); removing it"
-                );
-                false
-            }
-        };
-        if !any_alive {
-            match liveliness::remove_run(&namespace) {
-                Ok(_) => tracing::info!(run_id, "removed a stale run left by a killed launcher"),
-                Err(e) => tracing::warn!(run_id, "cannot remove stale run: {e}"),
-            }
-        }
-    }
-}
-
 /// Runs the group to its end; returns the process exit code (0, 1).
 pub fn run(options: RunOptions) -> anyhow::Result<i32> {
     let RunOptions {
@@ -201,7 +104,7 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
     let n = resolved.robot_count();
     let scenario = &resolved.scenario;
 
-    clean_stale_runs();
+    liveliness::clean_stale_runs();
     std::fs::create_dir_all(out.join("logs"))
         .and_then(|_| std::fs::create_dir_all(out.join("agents")))
         .map_err(|e| anyhow::anyhow!("cannot create the run folder {}: {e}", out.display()))?;

@@ -23,8 +23,8 @@ pub struct SoakArgs {
     pub out: PathBuf,
     /// Run the trials in realtime (kills land on the wall clock) or lockstep (each trial
     /// replays exactly; detection times are then simulated).
-    #[arg(long, value_enum, default_value_t = crate::run::RunMode::Realtime)]
-    pub mode: crate::run::RunMode,
+    #[arg(long, value_enum, default_value_t = crate::report::RunMode::Realtime)]
+    pub mode: crate::report::RunMode,
 }
 
 #[derive(Debug, Serialize)]
@@ -41,7 +41,7 @@ struct Trial {
 
 #[derive(Debug, Serialize)]
 struct Summary {
-    mode: crate::run::RunMode,
+    mode: crate::report::RunMode,
     scenario: String,
     trials: u64,
     kills_per_trial: usize,

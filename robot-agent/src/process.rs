@@ -13,13 +13,13 @@ use std::time::{Duration, Instant};
 use caging_runtime::clock::monotonic_ns;
 use caging_runtime::liveliness;
 use caging_runtime::lockstep::{self, Wake, Waker};
-use caging_runtime::rt_loop::{CycleRecord, LoopHistograms, LoopSummary};
+use caging_runtime::rt_loop::CycleRecord;
+use caging_runtime::stats::{AgentStats, write_stats};
 use caging_runtime::{
     AgentStatus, Control, Estimate, IpcNode, Limits, MAX_ROBOTS, OverrunAction, Publisher,
     ResolvedScenario, RtLoop, RunNamespace, Stage, StepAck, Subscriber, Topic, create_node,
     shutdown,
 };
-use serde::Serialize;
 
 use crate::Agent;
 
@@ -33,18 +33,6 @@ pub enum Exit {
     Terminated,
     /// The overrun policy `abort` fired.
     OverrunAbort,
-}
-
-/// What the agent writes with `--stats-out` when it ends.
-#[derive(Debug, Serialize)]
-pub struct AgentReport {
-    pub name: String,
-    pub loop_summary: LoopSummary,
-    pub histograms: LoopHistograms,
-    pub rejected_estimates: u64,
-    pub rejected_statuses: u64,
-    pub gaps_noticed: u64,
-    pub telemetry_overruns: u64,
 }
 
 pub fn node_name(robot: usize) -> String {
@@ -176,7 +164,7 @@ pub fn run(
         "loop finished"
     );
     if let Some(path) = stats_out {
-        let report = AgentReport {
+        let report = AgentStats {
             name,
             loop_summary: summary,
             histograms,
@@ -185,8 +173,7 @@ pub fn run(
             gaps_noticed,
             telemetry_overruns,
         };
-        std::fs::write(&path, serde_json::to_string_pretty(&report)?)
-            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
+        write_stats(&path, &report)?;
     }
     Ok(exit)
 }

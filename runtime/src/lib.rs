@@ -12,6 +12,7 @@ pub mod rt_loop;
 pub mod samples;
 pub mod scenario;
 pub mod shutdown;
+pub mod stats;
 pub mod validate;
 
 pub use namespace::{RunNamespace, Stage, Topic};

@@ -117,3 +117,42 @@ pub fn remove_run(namespace: &RunNamespace) -> Result<usize, LivelinessError> {
     }
     Ok(removed)
 }
+
+/// Removes what earlier runs left when their launcher was killed: a run whose launcher PID
+/// (encoded in its run id) is gone and which has no live node.
+pub fn clean_stale_runs() {
+    let Ok(dir) = std::fs::read_dir(crate::namespace::ROOT_BASE) else {
+        return;
+    };
+    for entry in dir.filter_map(|e| e.ok()) {
+        let run_id = entry.file_name().to_string_lossy().to_string();
+        let Some(pid) = RunNamespace::launcher_pid(&run_id) else {
+            continue;
+        };
+        if std::path::Path::new(&format!("/proc/{pid}")).exists() {
+            continue;
+        }
+        let Ok(namespace) = RunNamespace::new(&run_id) else {
+            continue;
+        };
+        // A node list that cannot be read (a process killed while it was creating its node
+        // leaves a half-written entry) counts as nobody alive: with the launcher gone, its
+        // children were killed with it (PR_SET_PDEATHSIG).
+        let any_alive = match list_nodes(&namespace) {
+            Ok(nodes) => nodes.iter().any(|n| n.alive),
+            Err(e) => {
+                tracing::info!(
+                    run_id,
+                    "stale run's node list unreadable ({e}); removing it"
+                );
+                false
+            }
+        };
+        if !any_alive {
+            match remove_run(&namespace) {
+                Ok(_) => tracing::info!(run_id, "removed a stale run left by a killed launcher"),
+                Err(e) => tracing::warn!(run_id, "cannot remove stale run: {e}"),
+            }
+        }
+    }
+}

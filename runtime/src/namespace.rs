@@ -101,6 +101,12 @@ impl RunNamespace {
         format!("r{}x{:x}", std::process::id(), crate::clock::monotonic_ns())
     }
 
+    /// The PID of the launcher that made `run_id` with [`RunNamespace::generate_run_id`], or
+    /// `None` for a run id of another form.
+    pub fn launcher_pid(run_id: &str) -> Option<u32> {
+        run_id.strip_prefix('r')?.split('x').next()?.parse().ok()
+    }
+
     fn prefix_for(run_id: &str) -> String {
         format!("cg_{run_id}_")
     }
@@ -140,6 +146,40 @@ impl RunNamespace {
     }
 }
 
+/// The default run folder: `runs/<UTC timestamp>-<scenario name>`.
+pub fn default_run_dir(scenario_name: &str) -> PathBuf {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let (days, rem) = (secs / 86_400, secs % 86_400);
+    // Civil date from days since 1970 (Howard Hinnant's algorithm).
+    let z = days as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    let safe: String = scenario_name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    PathBuf::from("runs").join(format!(
+        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}-{safe}",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -169,5 +209,7 @@ mod tests {
         let b = RunNamespace::generate_run_id();
         assert_ne!(a, b);
         assert!(RunNamespace::new(&a).is_ok());
+        assert_eq!(RunNamespace::launcher_pid(&a), Some(std::process::id()));
+        assert_eq!(RunNamespace::launcher_pid("alpha"), None);
     }
 }

@@ -97,7 +97,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<i32> {
     let out = args
         .out
         .clone()
-        .unwrap_or_else(|| crate::run::default_out_dir("bench"));
+        .unwrap_or_else(|| caging_runtime::namespace::default_run_dir("bench"));
     std::fs::create_dir_all(&out)
         .with_context(|| format!("cannot create the bench folder {}", out.display()))?;
     caging_runtime::shutdown::install_termination_handler()

@@ -128,7 +128,7 @@ fn run(
             &lockstep,
         )?;
         if let Some(path) = &options.stats_out {
-            stats.write(path)?;
+            caging_runtime::stats::write_stats(path, &stats)?;
         }
     } else {
         let rate_hz = resolved.scenario.world.rate_hz;

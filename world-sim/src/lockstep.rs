@@ -17,7 +17,9 @@ use caging_runtime::{
 };
 
 use crate::World;
-use crate::run::{Ports, RunOptions, RunStats, apply_controls};
+use caging_runtime::stats::WorldSimStats;
+
+use crate::run::{Ports, RunOptions, apply_controls, finish_stats};
 
 /// How long world-sim waits at start for every participant's READY.
 const STARTUP_DEADLINE: Duration = Duration::from_secs(30);
@@ -70,7 +72,7 @@ pub fn run_lockstep(
     dead_flags: &[AtomicBool],
     options: &RunOptions,
     lockstep: &LockstepOptions,
-) -> anyhow::Result<RunStats> {
+) -> anyhow::Result<WorldSimStats> {
     let n = world.robot_count();
     let rate_hz = resolved.scenario.world.rate_hz;
     let periods = agent_period_ticks(resolved)?;
@@ -81,7 +83,7 @@ pub fn run_lockstep(
     let max_ticks = options
         .duration_s
         .map(|s| (s * rate_hz).round().max(0.0) as u64);
-    let mut stats = RunStats::new(n);
+    let mut stats = WorldSimStats::new(n);
     let mut lost = vec![false; n];
 
     // Everyone is subscribed once they say READY: only then is tick 0 worth publishing.
@@ -103,7 +105,7 @@ pub fn run_lockstep(
             break;
         }
         if shutdown::termination_requested() {
-            return Ok(stats.finish(world, rt.summary(), ports));
+            return Ok(finish_stats(stats, world, rt.summary(), ports));
         }
         if started.elapsed() > STARTUP_DEADLINE {
             if !vision_ready || !launcher_ready {
@@ -224,10 +226,10 @@ pub fn run_lockstep(
         world.step();
         rt.end_cycle();
     }
-    Ok(stats.finish(world, rt.summary(), ports))
+    Ok(finish_stats(stats, world, rt.summary(), ports))
 }
 
-fn lose(world: &mut World, stats: &mut RunStats, lost: &mut [bool], robot: usize) {
+fn lose(world: &mut World, stats: &mut WorldSimStats, lost: &mut [bool], robot: usize) {
     lost[robot] = true;
     if world.robot_alive(robot) {
         world.set_dead(robot);

@@ -16,11 +16,11 @@ use std::time::Duration;
 use anyhow::Context;
 use caging_runtime::rt_loop::{CycleRecord, LoopSummary};
 use caging_runtime::samples::{Control, WorldState};
+use caging_runtime::stats::WorldSimStats;
 use caging_runtime::{
     IpcNode, Limits, OverrunAction, Publisher, RtConfig, RtLoop, RunNamespace, Subscriber, Topic,
     clock, create_node, liveliness, shutdown,
 };
-use serde::Serialize;
 
 use crate::{CommandOutcome, World};
 
@@ -183,26 +183,6 @@ pub struct RunOptions {
     pub stats_out: Option<PathBuf>,
 }
 
-/// What a run did, written by `--stats-out`.
-#[derive(Debug, Clone, Serialize)]
-pub struct RunStats {
-    pub ticks: u64,
-    pub sim_time_s: f64,
-    #[serde(rename = "loop")]
-    pub loop_summary: LoopSummary,
-    /// Control samples dropped by validation, per robot.
-    pub rejected: Vec<u64>,
-    pub rejected_total: u64,
-    /// Valid Controls that were not used: wrong `robot_id` for the topic or wrong `drive`.
-    pub misaddressed: Vec<u64>,
-    /// Commands accepted, per robot.
-    pub accepted_commands: Vec<u64>,
-    /// Robots found dead, by index.
-    pub dead_robots: Vec<usize>,
-    pub publish_errors: u64,
-    pub receive_errors: u64,
-}
-
 /// Runs the loop until termination is requested, the duration has elapsed, or the overrun
 /// policy says abort. Publishes the initial state (tick 0) first.
 pub fn run_loop(
@@ -211,7 +191,7 @@ pub fn run_loop(
     dead_flags: &[AtomicBool],
     rate_hz: f64,
     options: &RunOptions,
-) -> anyhow::Result<RunStats> {
+) -> anyhow::Result<WorldSimStats> {
     let n = world.robot_count();
     anyhow::ensure!(
         ports.controls.len() == n && dead_flags.len() == n,
@@ -228,7 +208,7 @@ pub fn run_loop(
         .duration_s
         .map(|s| (s * rate_hz).round().max(0.0) as u64);
 
-    let mut stats = RunStats::new(n);
+    let mut stats = WorldSimStats::new(n);
     let mut state = WorldState::ZERO;
 
     world.fill_state(&mut state);
@@ -270,15 +250,15 @@ pub fn run_loop(
     let summary = rt.summary();
     drop(rt); // closes the telemetry channel
     let _ = telemetry.join();
-    let stats = stats.finish(world, summary, ports);
+    let stats = finish_stats(stats, world, summary, ports);
     if let Some(path) = &options.stats_out {
-        stats.write(path)?;
+        caging_runtime::stats::write_stats(path, &stats)?;
     }
     Ok(stats)
 }
 
 /// Reads every robot's newest valid Control and applies it (dead robots ignore theirs).
-pub(crate) fn apply_controls(world: &mut World, ports: &mut Ports, stats: &mut RunStats) {
+pub(crate) fn apply_controls(world: &mut World, ports: &mut Ports, stats: &mut WorldSimStats) {
     for i in 0..world.robot_count() {
         match ports.controls[i].latest() {
             Ok(Some(cmd)) => {
@@ -300,56 +280,38 @@ pub(crate) fn apply_controls(world: &mut World, ports: &mut Ports, stats: &mut R
     }
 }
 
-impl RunStats {
-    pub(crate) fn new(robot_count: usize) -> Self {
-        Self {
-            ticks: 0,
-            sim_time_s: 0.0,
-            loop_summary: LoopSummary::default(),
-            rejected: Vec::new(),
-            rejected_total: 0,
-            misaddressed: vec![0; robot_count],
-            accepted_commands: vec![0; robot_count],
-            dead_robots: Vec::with_capacity(robot_count),
-            publish_errors: 0,
-            receive_errors: 0,
+/// Completes the figures at the end of a run and logs them.
+pub(crate) fn finish_stats(
+    mut stats: WorldSimStats,
+    world: &World,
+    summary: LoopSummary,
+    ports: &Ports,
+) -> WorldSimStats {
+    stats.ticks = world.tick();
+    stats.sim_time_s = world.tick() as f64 * world.dt();
+    stats.loop_summary = summary;
+    stats.rejected = ports.controls.iter().map(|s| s.rejected()).collect();
+    stats.rejected_total = stats.rejected.iter().sum();
+    for (i, s) in ports.controls.iter().enumerate() {
+        if let Some(r) = s.last_rejection() {
+            tracing::warn!(
+                robot = i,
+                "{} Control sample(s) rejected; last: {r}",
+                s.rejected()
+            );
         }
     }
-
-    /// Completes the figures at the end of a run and logs them.
-    pub(crate) fn finish(mut self, world: &World, summary: LoopSummary, ports: &Ports) -> Self {
-        self.ticks = world.tick();
-        self.sim_time_s = world.tick() as f64 * world.dt();
-        self.loop_summary = summary;
-        self.rejected = ports.controls.iter().map(|s| s.rejected()).collect();
-        self.rejected_total = self.rejected.iter().sum();
-        for (i, s) in ports.controls.iter().enumerate() {
-            if let Some(r) = s.last_rejection() {
-                tracing::warn!(
-                    robot = i,
-                    "{} Control sample(s) rejected; last: {r}",
-                    s.rejected()
-                );
-            }
-        }
-        tracing::info!(
-            "world-sim done: {} ticks ({:.2} s), {} overruns, {} missed deadlines, compute p50/p99/max {:.1}/{:.1}/{:.1} µs, wake-late p99 {:.1} µs, {} Control(s) rejected",
-            self.ticks,
-            self.sim_time_s,
-            summary.overruns,
-            summary.missed_deadlines,
-            summary.compute_us.p50,
-            summary.compute_us.p99,
-            summary.compute_us.max,
-            summary.wake_late_us.p99,
-            self.rejected_total,
-        );
-        self
-    }
-
-    /// Writes the figures as JSON (`--stats-out`).
-    pub fn write(&self, path: &std::path::Path) -> anyhow::Result<()> {
-        let json = serde_json::to_string_pretty(self)?;
-        std::fs::write(path, json).with_context(|| format!("writing {}", path.display()))
-    }
+    tracing::info!(
+        "world-sim done: {} ticks ({:.2} s), {} overruns, {} missed deadlines, compute p50/p99/max {:.1}/{:.1}/{:.1} µs, wake-late p99 {:.1} µs, {} Control(s) rejected",
+        stats.ticks,
+        stats.sim_time_s,
+        summary.overruns,
+        summary.missed_deadlines,
+        summary.compute_us.p50,
+        summary.compute_us.p99,
+        summary.compute_us.max,
+        summary.wake_late_us.p99,
+        stats.rejected_total,
+    );
+    stats
 }
