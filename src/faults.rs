@@ -1,4 +1,5 @@
-//! Fault injection options (`--kill`, `--stall`, `--corrupt`, `--chaos`) and their schedule.
+//! Fault injection options (`--kill`, `--stall`, `--corrupt`, `--chaos`) and their schedule
+//! (docs/architecture.md, section 5).
 
 use serde::{Deserialize, Serialize};
 
@@ -198,6 +199,94 @@ pub fn parse_chaos(
     Ok(faults)
 }
 
+/// What the launcher does to a fault's target when its time comes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Injection {
+    /// SIGKILL (a kill fault).
+    Kill,
+    /// SIGSTOP (a stall fault begins).
+    Stop,
+    /// SIGCONT (a stall fault ends): not a new fault.
+    Resume,
+    /// Nothing to send: vision-stub injects a corruption itself; the launcher only notes when
+    /// it starts.
+    Watch,
+}
+
+impl Injection {
+    /// The signal to send the target, if any.
+    pub fn signal(self) -> Option<i32> {
+        match self {
+            Self::Kill => Some(libc::SIGKILL),
+            Self::Stop => Some(libc::SIGSTOP),
+            Self::Resume => Some(libc::SIGCONT),
+            Self::Watch => None,
+        }
+    }
+
+    /// Does this injection start fault (rather than end one)?
+    pub fn starts_fault(self) -> bool {
+        self != Self::Resume
+    }
+}
+
+/// One injection due at a time of the run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Due {
+    /// Run time (s) from which it is due.
+    pub at_s: f64,
+    /// Its fault's index in the run's fault list (and in `faults.json`).
+    pub fault: usize,
+    pub injection: Injection,
+}
+
+/// The run's faults as injections in time order: a stall is a SIGSTOP and, `duration_s`
+/// later, its SIGCONT.
+#[derive(Debug, Clone, Default)]
+pub struct FaultSchedule {
+    pending: std::collections::VecDeque<Due>,
+}
+
+impl FaultSchedule {
+    pub fn new(faults: &[FaultSpec]) -> Self {
+        let mut pending = Vec::new();
+        for (fault, f) in faults.iter().enumerate() {
+            let at = |at_s: f64, injection| Due {
+                at_s,
+                fault,
+                injection,
+            };
+            match f.kind {
+                FaultKind::Kill => pending.push(at(f.at_s, Injection::Kill)),
+                FaultKind::Stall => {
+                    pending.push(at(f.at_s, Injection::Stop));
+                    let end = f.at_s + f.duration_s.unwrap_or(1.0);
+                    pending.push(at(end, Injection::Resume));
+                }
+                FaultKind::Corrupt => pending.push(at(f.at_s, Injection::Watch)),
+            }
+        }
+        // Stable: injections due at the same time keep the order of the fault list.
+        pending.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+        Self {
+            pending: pending.into(),
+        }
+    }
+
+    /// The next injection due at run time `elapsed_s`, taken off the schedule.
+    pub fn next_due(&mut self, elapsed_s: f64) -> Option<Due> {
+        if self.pending.front()?.at_s > elapsed_s {
+            return None;
+        }
+        self.pending.pop_front()
+    }
+
+    /// Is every injection done?
+    pub fn is_empty(&self) -> bool {
+        self.pending.is_empty()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -233,5 +322,70 @@ mod tests {
         assert_ne!(a[0].target, a[1].target);
         assert!(parse_chaos("7:3", 5, 60.0, 0).is_err());
         assert!(parse_chaos("7:1", 4, 60.0, 1).is_err());
+    }
+
+    fn spec(kind: FaultKind, target: &str, at_s: f64, duration_s: Option<f64>) -> FaultSpec {
+        FaultSpec {
+            kind,
+            target: target.to_string(),
+            at_s,
+            duration_s,
+        }
+    }
+
+    fn drain(schedule: &mut FaultSchedule, t: f64) -> Vec<(usize, Injection)> {
+        std::iter::from_fn(|| schedule.next_due(t))
+            .map(|d| (d.fault, d.injection))
+            .collect()
+    }
+
+    #[test]
+    fn the_schedule_yields_each_injection_once_when_its_time_comes() {
+        let faults = [
+            spec(FaultKind::Kill, "robot-2", 6.0, None),
+            spec(FaultKind::Corrupt, "robot-0", 2.0, Some(1.0)),
+        ];
+        let mut schedule = FaultSchedule::new(&faults);
+        assert_eq!(drain(&mut schedule, 1.99), []);
+        assert_eq!(drain(&mut schedule, 2.0), [(1, Injection::Watch)]);
+        assert_eq!(drain(&mut schedule, 5.0), []);
+        assert!(!schedule.is_empty());
+        assert_eq!(drain(&mut schedule, 7.0), [(0, Injection::Kill)]);
+        assert_eq!(drain(&mut schedule, 100.0), []);
+        assert!(schedule.is_empty());
+    }
+
+    #[test]
+    fn a_stall_is_a_stop_then_a_resume_after_its_duration() {
+        let faults = [spec(FaultKind::Stall, "robot-1", 10.0, Some(1.5))];
+        let mut schedule = FaultSchedule::new(&faults);
+        assert_eq!(drain(&mut schedule, 11.0), [(0, Injection::Stop)]);
+        assert_eq!(drain(&mut schedule, 11.49), []);
+        assert_eq!(drain(&mut schedule, 11.5), [(0, Injection::Resume)]);
+        assert_eq!(Injection::Stop.signal(), Some(libc::SIGSTOP));
+        assert_eq!(Injection::Resume.signal(), Some(libc::SIGCONT));
+        assert!(!Injection::Resume.starts_fault());
+        assert!(Injection::Watch.starts_fault() && Injection::Watch.signal().is_none());
+    }
+
+    #[test]
+    fn injections_come_in_time_order_and_ties_keep_the_fault_order() {
+        let faults = [
+            spec(FaultKind::Kill, "robot-4", 16.0, None),
+            spec(FaultKind::Stall, "robot-1", 4.0, Some(8.0)),
+            spec(FaultKind::Kill, "robot-0", 12.0, None),
+            spec(FaultKind::Kill, "world-sim", 4.0, None),
+        ];
+        let mut schedule = FaultSchedule::new(&faults);
+        assert_eq!(
+            drain(&mut schedule, 20.0),
+            [
+                (1, Injection::Stop),
+                (3, Injection::Kill),
+                (1, Injection::Resume),
+                (2, Injection::Kill),
+                (0, Injection::Kill),
+            ]
+        );
     }
 }

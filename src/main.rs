@@ -1,19 +1,25 @@
 //! `caging`: run, check and inspect caging scenarios.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use caging::faults::{FaultKind, parse_chaos, parse_kill, parse_timed};
+use caging::exit_code::{HELP, INTERNAL, SUCCESS, USAGE};
+use caging::faults::{FaultKind, FaultSpec, parse_chaos, parse_kill, parse_timed};
+use caging::replay::ReplayError;
 use caging::report::RunMode;
-use caging::run::{RunOptions, run};
+use caging::run::{RunError, RunOptions, run};
 use caging_runtime::namespace::default_run_dir;
-use caging_runtime::{ResolvedScenario, Scenario, shutdown};
+use caging_runtime::{ResolvedScenario, Scenario, logging, shutdown};
 use clap::{Parser, Subcommand};
 
 /// Decentralized multi-robot caging on a zero-copy shared-memory runtime.
 #[derive(Parser, Debug)]
-#[command(version, about)]
+#[command(version, about, after_help = HELP)]
 struct Cli {
+    /// Log filter for the launcher and every child (default: RUST_LOG, else warn), e.g. info or
+    /// warn,robot_agent=debug.
+    #[arg(long, global = true, value_name = "FILTER", value_parser = logging::parse_filter)]
+    log_level: Option<String>,
     #[command(subcommand)]
     command: Cmd,
 }
@@ -21,13 +27,16 @@ struct Cli {
 #[derive(Subcommand, Debug)]
 enum Cmd {
     /// Run a scenario as one process group (the built-in default when none is given).
+    #[command(after_help = HELP)]
     Run(RunArgs),
     /// Validate a scenario and print its resolved values.
     Check {
         /// Scenario file (TOML).
         scenario: PathBuf,
     },
-    /// Rebuild report.json, trace.csv and the plots of a run from its recording (run.mcap).
+    /// Rebuild report.json, trace.csv and the plots of a run from its recording (run.mcap),
+    /// and print its outcome and summary as `caging run` does.
+    #[command(after_help = HELP)]
     Report {
         /// A run folder (its run.mcap is read) or an .mcap file.
         recording: PathBuf,
@@ -91,8 +100,6 @@ struct RunArgs {
     step_deadline_ms: u64,
 }
 
-const USAGE_ERROR: u8 = 2;
-
 fn load(path: Option<&PathBuf>, seed: Option<u64>) -> Result<ResolvedScenario, String> {
     let mut scenario = match path {
         Some(p) => Scenario::from_file(p).map_err(|e| e.to_string())?,
@@ -105,50 +112,22 @@ fn load(path: Option<&PathBuf>, seed: Option<u64>) -> Result<ResolvedScenario, S
 }
 
 fn main() -> ExitCode {
-    caging_runtime::logging::init("warn");
+    // Clap's own usage errors exit 2 (USAGE), before anything is set up.
     let cli = Cli::parse();
+    let log_filter = cli
+        .log_level
+        .clone()
+        .unwrap_or_else(|| logging::filter_from_env("warn"));
+    logging::init_with(&log_filter);
     match cli.command {
         Cmd::Soak(args) => match caging::soak::run(args) {
             Ok(code) => ExitCode::from(code as u8),
             Err(e) => {
                 eprintln!("caging soak: {e:#}");
-                ExitCode::from(USAGE_ERROR)
+                ExitCode::from(USAGE)
             }
         },
-        Cmd::Report { recording, out } => {
-            let file = if recording.is_dir() {
-                recording.join("run.mcap")
-            } else {
-                recording.clone()
-            };
-            if !file.is_file() {
-                eprintln!(
-                    "caging report: {} is not a recording (give a run folder with run.mcap, or an .mcap file)",
-                    recording.display()
-                );
-                return ExitCode::from(USAGE_ERROR);
-            }
-            let out = out.unwrap_or_else(|| {
-                file.parent()
-                    .map_or_else(|| PathBuf::from("."), |p| p.to_path_buf())
-            });
-            match caging::run::report_from_recording(&file, &out) {
-                Ok(report) => {
-                    println!(
-                        "rebuilt from {}: outcome {:?}, {} trace rows; wrote report.json, trace.csv, trajectory.svg and loops.svg to {}",
-                        file.display(),
-                        report.outcome,
-                        report.closure.monitored_ticks,
-                        out.display()
-                    );
-                    ExitCode::SUCCESS
-                }
-                Err(e) => {
-                    eprintln!("caging report: {e:#}");
-                    ExitCode::from(USAGE_ERROR)
-                }
-            }
-        }
+        Cmd::Report { recording, out } => ExitCode::from(report(&recording, out)),
         Cmd::WorldSim(args) => world_sim::cli::main(args),
         Cmd::VisionStub(args) => vision_stub::cli::main(args),
         Cmd::RobotAgent(args) => robot_agent::cli::main(args),
@@ -160,104 +139,151 @@ fn main() -> ExitCode {
                 ExitCode::FAILURE
             }
         },
-        Cmd::Check { scenario } => match load(Some(&scenario), None) {
-            Ok(resolved) => {
-                println!("{} is valid. Resolved values:\n", scenario.display());
-                println!("{}", resolved.scenario.to_toml());
-                println!("# derived");
-                println!("object_vertices_m = {:?}", resolved.object_vertices);
-                println!(
-                    "robot_footprint_vertices_m = {:?}",
-                    resolved.robot_footprint_vertices
-                );
-                println!("robot_starts = {:?}", resolved.robot_starts);
-                println!("perception_latency_ticks = {}", resolved.latency_ticks);
-                for (i, t) in resolved.agent_timing.iter().enumerate() {
-                    println!(
-                        "agent robot-{i}: period {} ms, budget {} ms, overrun policy {:?}",
-                        t.period_ms, t.budget_ms, t.overrun_policy
-                    );
-                }
-                ExitCode::SUCCESS
-            }
-            Err(e) => {
-                eprintln!("caging check: {e}");
-                ExitCode::from(USAGE_ERROR)
-            }
-        },
-        Cmd::Run(args) => {
-            let resolved = match load(args.scenario.as_ref(), args.seed) {
-                Ok(r) => r,
-                Err(e) => {
-                    eprintln!("caging run: {e}");
-                    return ExitCode::from(USAGE_ERROR);
-                }
+        Cmd::Check { scenario } => ExitCode::from(check(&scenario)),
+        Cmd::Run(args) => ExitCode::from(run_command(args, log_filter)),
+    }
+}
+
+fn check(scenario: &Path) -> u8 {
+    let resolved = match load(Some(&scenario.to_path_buf()), None) {
+        Ok(resolved) => resolved,
+        Err(e) => {
+            eprintln!("caging check: {e}");
+            return USAGE;
+        }
+    };
+    println!("{} is valid. Resolved values:\n", scenario.display());
+    println!("{}", resolved.scenario.to_toml());
+    println!("# derived");
+    println!("object_vertices_m = {:?}", resolved.object_vertices);
+    println!(
+        "robot_footprint_vertices_m = {:?}",
+        resolved.robot_footprint_vertices
+    );
+    println!("robot_starts = {:?}", resolved.robot_starts);
+    println!("perception_latency_ticks = {}", resolved.latency_ticks);
+    for (i, t) in resolved.agent_timing.iter().enumerate() {
+        println!(
+            "agent robot-{i}: period {} ms, budget {} ms, overrun policy {:?}",
+            t.period_ms, t.budget_ms, t.overrun_policy
+        );
+    }
+    SUCCESS
+}
+
+/// `caging report`: 0 when rebuilt, 2 for an unreadable recording (or output folder), 70
+/// when rebuilding failed.
+fn report(recording: &Path, out: Option<PathBuf>) -> u8 {
+    let file = if recording.is_dir() {
+        recording.join("run.mcap")
+    } else {
+        recording.to_path_buf()
+    };
+    if !file.is_file() {
+        eprintln!(
+            "caging report: {} is not a recording (give a run folder with run.mcap, or an .mcap file)",
+            recording.display()
+        );
+        return USAGE;
+    }
+    let out = out.unwrap_or_else(|| {
+        file.parent()
+            .map_or_else(|| PathBuf::from("."), Path::to_path_buf)
+    });
+    match caging::replay::report_from_recording(&file, &out) {
+        Ok(report) => {
+            eprintln!("caging: rebuilt from {}", file.display());
+            caging::outputs::print_summary(&report, &out);
+            SUCCESS
+        }
+        Err(e) => {
+            let code = match e {
+                ReplayError::Unreadable { .. } | ReplayError::OutputFolder { .. } => USAGE,
+                ReplayError::Internal(_) => INTERNAL,
             };
-            if args.mode == RunMode::Lockstep
-                && let Err(e) = caging_runtime::lockstep::agent_period_ticks(&resolved)
-            {
-                eprintln!("caging run --mode lockstep: {e}");
-                return ExitCode::from(USAGE_ERROR);
-            }
-            let n = resolved.robot_count();
-            let mut faults = Vec::new();
-            let parsed = args
-                .kill
+            eprintln!("caging report: {:#}", anyhow::Error::new(e));
+            code
+        }
+    }
+}
+
+/// The faults the options ask for, checked against a run of `robots` robots.
+fn faults(args: &RunArgs, resolved: &ResolvedScenario) -> Result<Vec<FaultSpec>, String> {
+    let n = resolved.robot_count();
+    let mut faults = args
+        .kill
+        .iter()
+        .map(|v| parse_kill(v, n))
+        .chain(
+            args.stall
                 .iter()
-                .map(|v| parse_kill(v, n))
-                .chain(
-                    args.stall
-                        .iter()
-                        .map(|v| parse_timed("--stall", FaultKind::Stall, v, n)),
-                )
-                .chain(
-                    args.corrupt
-                        .iter()
-                        .map(|v| parse_timed("--corrupt", FaultKind::Corrupt, v, n)),
-                );
-            for f in parsed {
-                match f {
-                    Ok(f) => faults.push(f),
-                    Err(e) => {
-                        eprintln!("caging run: {e}");
-                        return ExitCode::from(USAGE_ERROR);
-                    }
-                }
-            }
-            if let Some(chaos) = &args.chaos {
-                let killed = faults
-                    .iter()
-                    .filter(|f| f.kind == FaultKind::Kill && f.target.starts_with("robot-"))
-                    .count();
-                match parse_chaos(chaos, n, resolved.scenario.time_limit_s, killed) {
-                    Ok(more) => faults.extend(more),
-                    Err(e) => {
-                        eprintln!("caging run: {e}");
-                        return ExitCode::from(USAGE_ERROR);
-                    }
-                }
-            }
-            if let Err(e) = shutdown::install_termination_handler() {
-                eprintln!("caging run: cannot install the signal handler: {e}");
-                return ExitCode::FAILURE;
-            }
-            let out = args
-                .out
-                .unwrap_or_else(|| default_run_dir(&resolved.scenario.name));
-            match run(RunOptions {
-                resolved,
-                out,
-                faults,
-                quiet: args.quiet,
-                mode: args.mode,
-                step_deadline_ms: args.step_deadline_ms,
-            }) {
-                Ok(code) => ExitCode::from(code as u8),
-                Err(e) => {
-                    eprintln!("caging run: {e:#}");
-                    ExitCode::FAILURE
-                }
-            }
+                .map(|v| parse_timed("--stall", FaultKind::Stall, v, n)),
+        )
+        .chain(
+            args.corrupt
+                .iter()
+                .map(|v| parse_timed("--corrupt", FaultKind::Corrupt, v, n)),
+        )
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| e.to_string())?;
+    if let Some(chaos) = &args.chaos {
+        let killed = faults
+            .iter()
+            .filter(|f| f.kind == FaultKind::Kill && f.target.starts_with("robot-"))
+            .count();
+        let more = parse_chaos(chaos, n, resolved.scenario.time_limit_s, killed)
+            .map_err(|e| e.to_string())?;
+        faults.extend(more);
+    }
+    Ok(faults)
+}
+
+fn run_command(args: RunArgs, log_filter: String) -> u8 {
+    let resolved = match load(args.scenario.as_ref(), args.seed) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("caging run: {e}");
+            return USAGE;
+        }
+    };
+    if args.mode == RunMode::Lockstep
+        && let Err(e) = caging_runtime::lockstep::agent_period_ticks(&resolved)
+    {
+        eprintln!("caging run --mode lockstep: {e}");
+        return USAGE;
+    }
+    let faults = match faults(&args, &resolved) {
+        Ok(f) => f,
+        Err(e) => {
+            eprintln!("caging run: {e}");
+            return USAGE;
+        }
+    };
+    if let Err(e) = shutdown::install_termination_handler() {
+        eprintln!("caging run: cannot install the signal handler: {e}");
+        return INTERNAL;
+    }
+    let out = args
+        .out
+        .unwrap_or_else(|| default_run_dir(&resolved.scenario.name));
+    let result = run(RunOptions {
+        resolved,
+        out,
+        faults,
+        quiet: args.quiet,
+        mode: args.mode,
+        step_deadline_ms: args.step_deadline_ms,
+        log_filter,
+    });
+    match result {
+        Ok(code) => code as u8,
+        Err(e) => {
+            let code = match e {
+                RunError::RunFolder { .. } => USAGE,
+                RunError::Internal(_) => INTERNAL,
+            };
+            eprintln!("caging run: {:#}", anyhow::Error::new(e));
+            code
         }
     }
 }

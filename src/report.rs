@@ -1,9 +1,11 @@
-//! What a run writes: `report.json` and `trace.csv`.
+//! What a run writes: `report.json` and `trace.csv` (docs/architecture.md, section 6). Every
+//! reader of report.json deserializes [`Report`].
 
 use std::io::Write;
 use std::path::Path;
 
 use caging_runtime::rt_loop::{LoopHistograms, Percentiles};
+use caging_runtime::stats::WorldSimStats;
 use serde::{Deserialize, Serialize};
 
 use crate::faults::FaultKind;
@@ -29,6 +31,7 @@ pub enum RunMode {
     Lockstep,
 }
 
+/// How a run ended (the rules are in `crate::outcome`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Outcome {
@@ -36,6 +39,18 @@ pub enum Outcome {
     Timeout,
     ClosureLost,
     Aborted,
+}
+
+impl Outcome {
+    /// The name report.json gives it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::GoalReached => "goal_reached",
+            Self::Timeout => "timeout",
+            Self::ClosureLost => "closure_lost",
+            Self::Aborted => "aborted",
+        }
+    }
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, Default)]
@@ -128,7 +143,8 @@ pub struct Report {
     pub processes: Vec<ProcessEntry>,
     /// Shared-memory files of the run still in /dev/shm after cleanup (should be empty).
     pub leftover_shm: Vec<String>,
-    pub world_sim: Option<serde_json::Value>,
+    /// What world-sim wrote at exit (its `--stats-out` file), if it did.
+    pub world_sim: Option<WorldSimStats>,
     pub vision_stub: Option<serde_json::Value>,
     pub scenario: serde_json::Value,
 }
@@ -192,4 +208,24 @@ pub fn write_trace(path: &Path, robots: usize, rows: &[TraceRow]) -> anyhow::Res
     }
     out.flush()?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_outcome_prints_as_report_json_names_it() {
+        for outcome in [
+            Outcome::GoalReached,
+            Outcome::Timeout,
+            Outcome::ClosureLost,
+            Outcome::Aborted,
+        ] {
+            assert_eq!(
+                serde_json::to_value(outcome).unwrap(),
+                serde_json::Value::from(outcome.as_str())
+            );
+        }
+    }
 }

@@ -1,33 +1,31 @@
-//! `caging run`: start the process group, supervise it, monitor truth, inject faults, record,
-//! stop, clean up and report.
+//! `caging run`: prepare the run folder, start the process group, loop (look, then decide the
+//! outcome), stop and clean up, write the outputs (docs/architecture.md, section 7).
 
-use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::ExitStatus;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use caging_core::Mode;
 use caging_runtime::clock::monotonic_ns;
-use caging_runtime::lockstep::{self, Wake, Waker};
+use caging_runtime::liveliness::{self, clean_stale_runs};
+use caging_runtime::ports::Sample;
+use caging_runtime::stats::{AgentStats, WorldSimStats, read_stats};
 use caging_runtime::{
-    AgentStatus, Control, Estimate, IpcNode, Limits, Publisher, ResolvedScenario, RunNamespace,
-    Scenario, Stage, StepAck, Subscriber, Topic, WorldState, create_node, liveliness, shutdown,
+    AgentStatus, Control, Estimate, IpcNode, Limits, ResolvedScenario, RunNamespace, Subscriber,
+    Topic, WorldState, create_node, lockstep, shutdown,
 };
 
-use crate::faults::{FaultKind, FaultSpec};
-use crate::monitor::{Monitor, monitor_every, robot_index};
-use crate::observation::{Look, RunEnd};
-use crate::recording::{Recorded, Recorder, Recording};
-use crate::report::{Outcome, ProcessEntry, Report, RunMode, TraceRow, write_trace};
+use crate::faults::{FaultSchedule, FaultSpec, Injection};
+use crate::gate::GateSync;
+use crate::group::{GroupPlan, agent_stats_path, running_agents, world_sim_stats_path};
+use crate::monitor::{Monitor, monitor_every};
+use crate::observation::{Look, Observation, RunEnd};
+use crate::outcome::{InfraDeath, RunFacts, decide};
+use crate::outputs::{print_summary, write_outputs};
+use crate::recording::Recorder;
+use crate::report::{Outcome, ProcessEntry, Report, RunMode};
 use crate::supervisor::Supervisor;
-
-/// After first closure, the truth monitor finding the object uncaged this long ends the run.
-const CLOSURE_LOST_AFTER_S: f64 = 5.0;
-/// How long to watch the agents reach SafeStop after world-sim or vision-stub died.
-const SAFE_STOP_WATCH: Duration = Duration::from_millis(1000);
-/// Lockstep is given this many times the scenario's time limit in wall time (plus 30 s).
-const LOCKSTEP_WALL_FACTOR: f64 = 4.0;
 
 pub struct RunOptions {
     pub resolved: ResolvedScenario,
@@ -37,617 +35,507 @@ pub struct RunOptions {
     pub mode: RunMode,
     /// Lockstep: wall-clock wait for a due agent's answer before world-sim counts it lost.
     pub step_deadline_ms: u64,
+    /// The children's tracing filter (their RUST_LOG).
+    pub log_filter: String,
 }
 
-/// The launcher's lockstep ports: world-sim stops at the gate of every monitor tick until
-/// the launcher has read it (and injected what is due), so the trace sees every such tick and
-/// a fault lands on the same tick in every run.
-struct GateSync {
-    gates: Subscriber<StepAck>,
-    acks: Publisher<StepAck>,
-    wake: Wake,
-    wake_world: Waker,
-    opened: bool,
-    last_ready: Instant,
+/// Why `caging run` failed, by whose fault.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// Nothing started: the run folder cannot be made or written.
+    #[error("cannot create the run folder {path}")]
+    RunFolder {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// The launcher itself failed.
+    #[error(transparent)]
+    Internal(#[from] anyhow::Error),
 }
 
-impl GateSync {
-    fn open(node: &IpcNode, namespace: &RunNamespace, limits: Limits) -> anyhow::Result<Self> {
+/// Runs the group to its end; returns the process exit code (0, 1).
+pub fn run(options: RunOptions) -> Result<i32, RunError> {
+    let mode = options.mode;
+    if mode == RunMode::Lockstep {
+        lockstep::agent_period_ticks(&options.resolved).map_err(anyhow::Error::from)?;
+    }
+    clean_stale_runs();
+    prepare_folder(&options.out, &options.resolved)?;
+    let mut live = Live::start(&options)?;
+    let (outcome, reason) = loop {
+        if let Some(end) = live.turn()? {
+            break end;
+        }
+    };
+    if !options.quiet {
+        eprintln!("caging: stopping ({reason})");
+    }
+    let report = live.finish(&options, outcome, reason)?;
+    if !options.quiet {
+        print_summary(&report, &options.out);
+    }
+    Ok(report.exit_code)
+}
+
+/// Makes the run folder with its `logs/` and `agents/` and writes the resolved scenario.
+fn prepare_folder(out: &Path, resolved: &ResolvedScenario) -> Result<(), RunError> {
+    let folder_error = |source| RunError::RunFolder {
+        path: out.to_path_buf(),
+        source,
+    };
+    std::fs::create_dir_all(out.join("logs")).map_err(folder_error)?;
+    std::fs::create_dir_all(out.join("agents")).map_err(folder_error)?;
+    std::fs::write(out.join("scenario.toml"), resolved.scenario.to_toml()).map_err(folder_error)
+}
+
+/// The launcher's subscribers (fields drop in this order, the node last).
+struct Ports {
+    gate: Option<GateSync>,
+    estimates: Vec<Subscriber<Estimate>>,
+    controls: Vec<Subscriber<Control>>,
+    status: Subscriber<AgentStatus>,
+    world: Subscriber<WorldState>,
+    /// Owns the ports' shared memory: it goes last.
+    _node: IpcNode,
+}
+
+impl Ports {
+    fn open(namespace: &RunNamespace, robots: usize, lockstep: bool) -> anyhow::Result<Self> {
+        let limits = Limits::for_robots(robots as u32);
+        let node = create_node(namespace, "caging-launcher")?;
+        let world = Subscriber::create_recording(&node, namespace, Topic::WorldState, limits)?;
+        let status = Subscriber::create_recording(&node, namespace, Topic::Status, limits)?;
+        let controls = per_robot(&node, namespace, robots, limits, Topic::Control)?;
+        let gate = if lockstep {
+            Some(GateSync::open(&node, namespace, limits)?)
+        } else {
+            None
+        };
+        let estimates = per_robot(&node, namespace, robots, limits, Topic::Estimate)?;
         Ok(Self {
-            gates: Subscriber::create(node, namespace, Topic::Lockstep(Stage::World), limits)?,
-            acks: Publisher::create(node, namespace, Topic::Lockstep(Stage::Launcher))?,
-            wake: Wake::create(node, namespace, "launcher")?,
-            wake_world: Waker::open(node, namespace, "world")?,
-            opened: false,
-            last_ready: Instant::now() - lockstep::READY_REPEAT,
+            gate,
+            estimates,
+            controls,
+            status,
+            world,
+            _node: node,
         })
     }
 
-    /// Waits a little for world-sim to reach a gate; says READY until the first one.
-    fn next_gate(&mut self) -> anyhow::Result<Option<u64>> {
-        if !self.opened && self.last_ready.elapsed() >= lockstep::READY_REPEAT {
-            self.acks
-                .publish(&StepAck::new(StepAck::READY, StepAck::LAUNCHER))?;
-            self.last_ready = Instant::now();
+    /// The samples received since the last call, in the order the monitor (and a replay of
+    /// the recording) takes them: world states, estimates, statuses, controls.
+    fn take_samples(&mut self, into: &mut Vec<Observation>) -> anyhow::Result<()> {
+        self.world
+            .for_each(|w| into.push(Observation::World(Box::new(*w))))?;
+        for sub in &mut self.estimates {
+            sub.for_each(|e| into.push(Observation::Estimate(Box::new(*e))))?;
         }
-        let mut gate = None;
-        self.gates.for_each(|g| gate = Some(g.tick))?;
-        if gate.is_none() {
-            self.wake.wait(Duration::from_millis(2))?;
-            self.gates.for_each(|g| gate = Some(g.tick))?;
+        self.status
+            .for_each(|s| into.push(Observation::Status(*s)))?;
+        for sub in &mut self.controls {
+            sub.for_each(|c| into.push(Observation::Control(*c)))?;
         }
-        self.opened |= gate.is_some();
-        Ok(gate)
-    }
-
-    fn release(&self, tick: u64) -> anyhow::Result<()> {
-        self.acks.publish(&StepAck::new(tick, StepAck::LAUNCHER))?;
-        self.wake_world.wake();
         Ok(())
     }
 }
 
-/// Runs the group to its end; returns the process exit code (0, 1).
-pub fn run(options: RunOptions) -> anyhow::Result<i32> {
-    let RunOptions {
-        resolved,
-        out,
-        faults,
-        quiet,
-        mode,
-        step_deadline_ms,
-    } = options;
-    let lockstep_mode = mode == RunMode::Lockstep;
-    if lockstep_mode {
-        lockstep::agent_period_ticks(&resolved)?;
-    }
-    let n = resolved.robot_count();
-    let scenario = &resolved.scenario;
-
-    liveliness::clean_stale_runs();
-    std::fs::create_dir_all(out.join("logs"))
-        .and_then(|_| std::fs::create_dir_all(out.join("agents")))
-        .map_err(|e| anyhow::anyhow!("cannot create the run folder {}: {e}", out.display()))?;
-    let scenario_path = out.join("scenario.toml");
-    std::fs::write(&scenario_path, scenario.to_toml())?;
-
-    let launcher = std::env::current_exe()
-        .map_err(|e| anyhow::anyhow!("cannot find the launcher's own executable: {e}"))?;
-    let namespace = RunNamespace::new(&RunNamespace::generate_run_id())?;
-    let run_id = namespace.run_id().to_string();
-    let limits = Limits::for_robots(n as u32);
-
-    let node = create_node(&namespace, "caging-launcher")?;
-    let mut world_sub =
-        Subscriber::<WorldState>::create_recording(&node, &namespace, Topic::WorldState, limits)?;
-    let mut status_sub =
-        Subscriber::<AgentStatus>::create_recording(&node, &namespace, Topic::Status, limits)?;
-    let mut control_subs = (0..n)
+/// One recording subscriber per robot on `topic(i)`.
+fn per_robot<T: Sample>(
+    node: &IpcNode,
+    namespace: &RunNamespace,
+    robots: usize,
+    limits: Limits,
+    topic: fn(u32) -> Topic,
+) -> anyhow::Result<Vec<Subscriber<T>>> {
+    (0..robots as u32)
         .map(|i| {
-            Subscriber::<Control>::create_recording(
-                &node,
-                &namespace,
-                Topic::Control(i as u32),
+            Ok(Subscriber::create_recording(
+                node,
+                namespace,
+                topic(i),
                 limits,
-            )
+            )?)
         })
-        .collect::<Result<Vec<_>, _>>()?;
-    let mut gate_sync = if lockstep_mode {
-        Some(GateSync::open(&node, &namespace, limits)?)
-    } else {
-        None
-    };
-    let mut estimate_subs = (0..n)
-        .map(|i| {
-            Subscriber::<Estimate>::create_recording(
-                &node,
-                &namespace,
-                Topic::Estimate(i as u32),
-                limits,
-            )
+        .collect()
+}
+
+/// A running group and everything the launcher's loop keeps about it.
+struct Live<'a> {
+    options: &'a RunOptions,
+    namespace: RunNamespace,
+    ports: Ports,
+    supervisor: Supervisor,
+    monitor: Monitor,
+    recorder: Recorder,
+    schedule: FaultSchedule,
+    start: Instant,
+    /// Lockstep stamps are simulated time from tick 0.
+    start_ns: u64,
+    /// The run's clock at the last turn: stamp (ns) and seconds since the start.
+    now_ns: u64,
+    elapsed_s: f64,
+    killed_by_us: Vec<String>,
+    /// Lockstep: kill victims reaped at once, for the next turn's death handling.
+    reaped_by_faults: Vec<(String, ExitStatus)>,
+    /// world-sim or vision-stub died (the first of them), and when.
+    infra_dead: Option<(String, Instant)>,
+    last_progress: Instant,
+}
+
+impl<'a> Live<'a> {
+    fn start(options: &'a RunOptions) -> anyhow::Result<Self> {
+        let resolved = &options.resolved;
+        let lockstep = options.mode == RunMode::Lockstep;
+        let namespace = RunNamespace::new(&RunNamespace::generate_run_id())?;
+        let run_id = namespace.run_id().to_string();
+        let ports = Ports::open(&namespace, resolved.robot_count(), lockstep)?;
+        let supervisor = GroupPlan {
+            launcher: std::env::current_exe()
+                .context("cannot find the launcher's own executable")?,
+            out: &options.out,
+            run_id: &run_id,
+            robots: resolved.robot_count(),
+            lockstep,
+            step_deadline_ms: options.step_deadline_ms,
+            gate_every: monitor_every(resolved),
+            log_filter: &options.log_filter,
+        }
+        .start(&options.faults)?;
+        let start = Instant::now();
+        let start_ns = if lockstep { 0 } else { monotonic_ns() };
+        if !options.quiet {
+            eprintln!(
+                "caging: run {run_id} started: {} ({} robots), writing to {}",
+                resolved.scenario.name,
+                resolved.robot_count(),
+                options.out.display()
+            );
+        }
+        let recorder = open_recorder(options, &run_id, start_ns)?;
+        Ok(Self {
+            options,
+            namespace,
+            ports,
+            supervisor,
+            monitor: Monitor::new(resolved, &options.faults, options.mode),
+            recorder,
+            schedule: FaultSchedule::new(&options.faults),
+            start,
+            start_ns,
+            now_ns: start_ns,
+            elapsed_s: 0.0,
+            killed_by_us: Vec::new(),
+            reaped_by_faults: Vec::new(),
+            infra_dead: None,
+            last_progress: Instant::now(),
         })
-        .collect::<Result<Vec<_>, _>>()?;
-    let monitor_every = monitor_every(&resolved);
-
-    let log_file =
-        |name: &str| std::fs::File::create(out.join("logs").join(format!("{name}.log"))).ok();
-    let mut supervisor = Supervisor::new();
-    let common = |process: &str| {
-        let mut c = Command::new(&launcher);
-        c.arg(process)
-            .arg("--scenario")
-            .arg(&scenario_path)
-            .arg("--run-id")
-            .arg(&run_id);
-        if lockstep_mode {
-            c.arg("--lockstep");
-        }
-        c
-    };
-    let mut world_cmd = common("world-sim");
-    world_cmd.arg("--stats-out").arg(out.join("world-sim.json"));
-    if lockstep_mode {
-        world_cmd
-            .arg("--step-deadline-ms")
-            .arg(step_deadline_ms.to_string())
-            .arg("--gate-every")
-            .arg(monitor_every.to_string());
-    }
-    supervisor.spawn("world-sim", world_cmd, log_file("world-sim"))?;
-    let mut vision_cmd = common("vision-stub");
-    for f in faults.iter().filter(|f| f.kind == FaultKind::Corrupt) {
-        let i = robot_index(&f.target).unwrap_or(0);
-        vision_cmd
-            .arg("--corrupt")
-            .arg(format!("{i}@{}:{}", f.at_s, f.duration_s.unwrap_or(1.0)));
-    }
-    supervisor.spawn("vision-stub", vision_cmd, log_file("vision-stub"))?;
-    for i in 0..n {
-        let mut agent_cmd = common("robot-agent");
-        agent_cmd
-            .arg("--robot")
-            .arg(i.to_string())
-            .arg("--stats-out")
-            .arg(out.join("agents").join(format!("robot-{i}.json")));
-        supervisor.spawn(
-            &format!("robot-{i}"),
-            agent_cmd,
-            log_file(&format!("robot-{i}")),
-        )?;
-    }
-    let start = Instant::now();
-    // Lockstep stamps are simulated time from tick 0.
-    let start_ns = if lockstep_mode { 0 } else { monotonic_ns() };
-    if !quiet {
-        eprintln!(
-            "caging: run {run_id} started: {} ({n} robots), writing to {}",
-            scenario.name,
-            out.display()
-        );
     }
 
-    let recorder = {
-        let mut metadata = std::collections::BTreeMap::new();
-        metadata.insert("run_id".to_string(), run_id.clone());
-        metadata.insert("scenario".to_string(), scenario.name.clone());
-        metadata.insert("mode".to_string(), format!("{mode:?}").to_lowercase());
-        let r = Recorder::create(&out.join("run.mcap"), n, start_ns, metadata)?;
-        r.attach(
-            "scenario.toml",
-            "application/toml",
-            scenario.to_toml().as_bytes(),
-        )?;
-        r.attach(
-            "faults.json",
-            "application/json",
-            &serde_json::to_vec_pretty(&faults)?,
-        )?;
-        r
-    };
-    let mut monitor = Monitor::new(&resolved, &faults, mode);
-    let mut pending: VecDeque<(f64, usize, i32)> = VecDeque::new(); // (at_s, fault index, signal)
-    for (k, f) in faults.iter().enumerate() {
-        match f.kind {
-            FaultKind::Kill => pending.push_back((f.at_s, k, libc::SIGKILL)),
-            FaultKind::Stall => {
-                pending.push_back((f.at_s, k, libc::SIGSTOP));
-                pending.push_back((f.at_s + f.duration_s.unwrap_or(1.0), k, libc::SIGCONT));
-            }
-            // Injected by vision-stub itself; the launcher only watches.
-            FaultKind::Corrupt => pending.push_back((f.at_s, k, 0)),
-        }
+    fn lockstep(&self) -> bool {
+        self.options.mode == RunMode::Lockstep
     }
-    pending
-        .make_contiguous()
-        .sort_by(|a, b| a.0.total_cmp(&b.0));
 
-    let mut outcome: Option<(Outcome, String)> = None;
-    let mut infra_dead: Option<(String, Instant)> = None;
-    let mut killed_by_us: Vec<String> = Vec::new();
-    let mut last_progress = Instant::now();
-    let mut reaped_by_faults: Vec<(String, std::process::ExitStatus)> = Vec::new();
-    let mut sim_elapsed = 0.0;
-    let mut last_now_ns = start_ns;
-    while outcome.is_none() {
-        // Realtime: look every 2 ms. Lockstep: look when world-sim waits at a gate, and only
-        // then (what arrives between gates belongs to a tick still in progress).
-        let gate = match &mut gate_sync {
+    fn robots(&self) -> usize {
+        self.options.resolved.robot_count()
+    }
+
+    /// One turn of the loop: look (realtime: every 2 ms; lockstep: when world-sim waits at a
+    /// gate, and only then, since what arrives between gates belongs to a tick still in
+    /// progress), let world-sim go on, handle deaths, and decide.
+    fn turn(&mut self) -> anyhow::Result<Option<(Outcome, String)>> {
+        let gate = match &mut self.ports.gate {
             None => {
                 std::thread::sleep(Duration::from_millis(2));
                 None
             }
             Some(sync) => sync.next_gate()?,
         };
-        let look = gate_sync.is_none() || gate.is_some();
-        let (now_ns, elapsed) = match gate {
+        let look = !self.lockstep() || gate.is_some();
+        match gate {
             Some(tick) => {
-                let ns = lockstep::tick_ns(tick, scenario.world.rate_hz);
-                (ns, ns as f64 / 1e9)
+                self.now_ns = lockstep::tick_ns(tick, self.options.resolved.scenario.world.rate_hz);
+                self.elapsed_s = self.now_ns as f64 / 1e9;
             }
-            None if lockstep_mode => (last_now_ns, sim_elapsed),
-            None => (monotonic_ns(), start.elapsed().as_secs_f64()),
-        };
-        sim_elapsed = elapsed;
-        last_now_ns = now_ns;
-
-        if look {
-            monitor.begin_look(now_ns);
-            recorder.look(now_ns, &Look::Begin { now_ns })?;
-            // Faults due now.
-            while let Some(&(at, k, signal)) = pending.front() {
-                if at > elapsed {
-                    break;
-                }
-                pending.pop_front();
-                let target = faults[k].target.clone();
-                if signal != 0 {
-                    if let Err(e) = supervisor.signal(&target, signal) {
-                        tracing::warn!("fault on {target}: {e}");
-                    }
-                    if signal == libc::SIGKILL {
-                        killed_by_us.push(target.clone());
-                        // Lockstep: the victim is gone before the tick goes on, in every run.
-                        if lockstep_mode
-                            && let Some(status) =
-                                supervisor.wait_exit(&target, Duration::from_secs(2))
-                        {
-                            reaped_by_faults.push((target.clone(), status));
-                        }
-                    }
-                }
-                if signal == libc::SIGCONT {
-                    continue;
-                }
-                let running = running_agents(&supervisor, n);
-                monitor.fault_injected(k, &running);
-                recorder.look(
-                    now_ns,
-                    &Look::FaultInjected {
-                        fault: k,
-                        target: target.clone(),
-                        running,
-                    },
-                )?;
-                if !quiet {
-                    eprintln!(
-                        "caging: t={elapsed:.2}s injected {:?} on {target}",
-                        faults[k].kind
-                    );
-                }
-            }
-
-            // Samples, in the order the monitor (and a replay of the recording) takes them.
-            let mut record_error = None;
-            world_sub.for_each(|w| {
-                let monitored = monitor.monitors(w.tick);
-                monitor.world(w);
-                if let Err(e) = recorder.world(w, monitored) {
-                    record_error.get_or_insert(e);
-                }
-            })?;
-            for sub in &mut estimate_subs {
-                sub.for_each(|e| {
-                    if let Err(err) = recorder.estimate(e) {
-                        record_error.get_or_insert(err);
-                    }
-                })?;
-            }
-            status_sub.for_each(|s| {
-                monitor.status(s);
-                if let Err(e) = recorder.status(s) {
-                    record_error.get_or_insert(e);
-                }
-            })?;
-            for sub in &mut control_subs {
-                sub.for_each(|c| {
-                    monitor.control(c);
-                    if let Err(e) = recorder.control(c) {
-                        record_error.get_or_insert(e);
-                    }
-                })?;
-            }
-            if let Some(e) = record_error {
-                return Err(e.context("writing the recording"));
+            None if self.lockstep() => {}
+            None => {
+                self.now_ns = monotonic_ns();
+                self.elapsed_s = self.start.elapsed().as_secs_f64();
             }
         }
-
-        let running = running_agents(&supervisor, n);
         if look {
-            monitor.end_look(&running);
-            recorder.look(
-                now_ns,
-                &Look::End {
+            self.look()?;
+        }
+        let running = running_agents(&self.supervisor, self.robots());
+        if look {
+            self.observe(&Observation::Look {
+                now_ns: self.now_ns,
+                look: Look::End {
                     running: running.clone(),
                 },
-            )?;
-            if let Some(t) = monitor.goal_reached() {
-                outcome.get_or_insert((
-                    Outcome::GoalReached,
-                    format!("object reached the goal at t={t:.2}s"),
-                ));
-            }
+            })?;
         }
-        if let (Some(sync), Some(tick)) = (&gate_sync, gate) {
+        if let (Some(sync), Some(tick)) = (&self.ports.gate, gate) {
             sync.release(tick)?;
         }
+        let unexpected_death = self.handle_exits();
+        let outcome = decide(&self.facts(&running, unexpected_death));
+        self.print_progress(&running);
+        Ok(outcome)
+    }
 
-        // Deaths.
-        let mut exited = std::mem::take(&mut reaped_by_faults);
-        exited.extend(supervisor.reap_exited());
+    /// The first part of a look: its beginning, the faults due, the samples received.
+    fn look(&mut self) -> anyhow::Result<()> {
+        let now_ns = self.now_ns;
+        self.observe(&Observation::Look {
+            now_ns,
+            look: Look::Begin { now_ns },
+        })?;
+        self.inject_due()?;
+        let mut samples = Vec::new();
+        self.ports.take_samples(&mut samples)?;
+        for sample in &samples {
+            self.observe(sample)?;
+        }
+        Ok(())
+    }
+
+    /// Hands one observation to the monitor and the recorder.
+    fn observe(&mut self, observation: &Observation) -> anyhow::Result<()> {
+        self.monitor.observe(observation);
+        record(&self.recorder, &self.monitor, observation).context("writing the recording")
+    }
+
+    /// Injects the faults due by now.
+    fn inject_due(&mut self) -> anyhow::Result<()> {
+        let options = self.options;
+        while let Some(due) = self.schedule.next_due(self.elapsed_s) {
+            let target = &options.faults[due.fault].target;
+            if let Some(signal) = due.injection.signal()
+                && let Err(e) = self.supervisor.signal(target, signal)
+            {
+                tracing::warn!("fault on {target}: {e}");
+            }
+            if due.injection == Injection::Kill {
+                self.killed_by_us.push(target.clone());
+                // Lockstep: the victim is gone before the tick goes on, in every run.
+                if self.lockstep()
+                    && let Some(status) = self.supervisor.wait_exit(target, Duration::from_secs(2))
+                {
+                    self.reaped_by_faults.push((target.clone(), status));
+                }
+            }
+            if !due.injection.starts_fault() {
+                continue;
+            }
+            let running = running_agents(&self.supervisor, self.robots());
+            self.observe(&Observation::Look {
+                now_ns: self.now_ns,
+                look: Look::FaultInjected {
+                    fault: due.fault,
+                    target: target.clone(),
+                    running,
+                },
+            })?;
+            if !options.quiet {
+                eprintln!(
+                    "caging: t={:.2}s injected {:?} on {target}",
+                    self.elapsed_s, options.faults[due.fault].kind
+                );
+            }
+        }
+        Ok(())
+    }
+
+    /// Reaps the children that exited; returns the first agent that died unasked, with its
+    /// exit status.
+    fn handle_exits(&mut self) -> Option<(String, String)> {
+        let mut exited = std::mem::take(&mut self.reaped_by_faults);
+        exited.extend(self.supervisor.reap_exited());
+        let mut unexpected = None;
         for (name, status) in exited {
-            let expected = killed_by_us.contains(&name);
-            let _ = liveliness::clean_dead_nodes(&namespace);
+            let _ = liveliness::clean_dead_nodes(&self.namespace);
             if name == "world-sim" || name == "vision-stub" {
-                infra_dead.get_or_insert((name.clone(), Instant::now()));
-                if !quiet {
+                if !self.options.quiet {
                     eprintln!(
                         "caging: {name} died ({status}); waiting for every agent to reach SafeStop"
                     );
                 }
-            } else if !expected {
-                outcome.get_or_insert((
-                    Outcome::Aborted,
-                    format!("{name} died unexpectedly ({status})"),
-                ));
-            } else if !quiet {
+                self.infra_dead.get_or_insert((name, Instant::now()));
+            } else if !self.killed_by_us.contains(&name) {
+                unexpected.get_or_insert((name, status.to_string()));
+            } else if !self.options.quiet {
                 eprintln!(
-                    "caging: t={elapsed:.2}s {name} was killed and reaped; its resources are cleaned"
+                    "caging: t={:.2}s {name} was killed and reaped; its resources are cleaned",
+                    self.elapsed_s
                 );
             }
         }
-        if let Some((name, since)) = &infra_dead {
-            let statuses = monitor.statuses();
-            let all_safe = (0..n).filter(|&i| running[i]).all(|i| {
-                statuses[i].is_some_and(|s| s.mode == Mode::SafeStop as u8 && s.stamp_ns > start_ns)
-            });
-            if (all_safe && monitor.all_detected(name)) || since.elapsed() > SAFE_STOP_WATCH {
-                outcome.get_or_insert((
-                    Outcome::Aborted,
-                    format!("{name} died; every agent went to SafeStop"),
-                ));
-            }
-        }
-        if running.iter().filter(|r| **r).count() < 3 && pending.is_empty() && infra_dead.is_none()
-        {
-            let stalled = supervisor.children().iter().any(|c| c.stalled);
-            if !stalled {
-                outcome.get_or_insert((Outcome::Aborted, "fewer than 3 agents remain".to_string()));
-            }
-        }
-        if let Some(since) = monitor.uncaged_since_s()
-            && let Some(w) = monitor.latest_world()
-            && w.sim_time_ns as f64 / 1e9 - since > CLOSURE_LOST_AFTER_S
-        {
-            outcome.get_or_insert((
-                Outcome::ClosureLost,
-                format!("the object was not caged for {CLOSURE_LOST_AFTER_S} s after closure was established"),
-            ));
-        }
-        if shutdown::termination_requested() {
-            outcome.get_or_insert((
-                Outcome::Aborted,
-                "stopped by a signal (Ctrl-C / SIGTERM)".to_string(),
-            ));
-        }
-        if elapsed > scenario.time_limit_s {
-            outcome.get_or_insert((
-                Outcome::Timeout,
-                format!("time limit {} s reached", scenario.time_limit_s),
-            ));
-        }
-        // Lockstep never hangs: a group that stops answering is ended on the wall clock too.
-        let wall_limit = LOCKSTEP_WALL_FACTOR * scenario.time_limit_s + 30.0;
-        if lockstep_mode && start.elapsed().as_secs_f64() > wall_limit {
-            outcome.get_or_insert((
-                Outcome::Timeout,
-                format!("lockstep made no progress to the time limit within {wall_limit:.0} s of wall time"),
-            ));
-        }
+        unexpected
+    }
 
-        if !quiet && last_progress.elapsed() > Duration::from_secs(1) {
-            last_progress = Instant::now();
-            if let Some(line) = monitor.progress_line(&running) {
+    /// What the outcome rules look at, now. `running[i]`: agent i runs.
+    fn facts(&self, running: &[bool], unexpected_death: Option<(String, String)>) -> RunFacts {
+        let infra_death = self.infra_dead.as_ref().map(|(name, since)| {
+            let statuses = self.monitor.statuses();
+            let all_safe = (0..self.robots()).filter(|&i| running[i]).all(|i| {
+                statuses[i]
+                    .is_some_and(|s| s.mode == Mode::SafeStop as u8 && s.stamp_ns > self.start_ns)
+            });
+            InfraDeath {
+                name: name.clone(),
+                since: since.elapsed(),
+                agents_safe: all_safe && self.monitor.all_detected(name),
+            }
+        });
+        let uncaged_for_s = self
+            .monitor
+            .uncaged_since_s()
+            .zip(self.monitor.latest_world())
+            .map(|(since, w)| w.sim_time_ns as f64 / 1e9 - since);
+        RunFacts {
+            goal_reached_s: self.monitor.goal_reached(),
+            unexpected_death,
+            infra_death,
+            agents_running: running.iter().filter(|r| **r).count(),
+            faults_pending: !self.schedule.is_empty(),
+            any_stalled: self.supervisor.children().iter().any(|c| c.stalled),
+            uncaged_for_s,
+            signalled: shutdown::termination_requested(),
+            elapsed_s: self.elapsed_s,
+            time_limit_s: self.options.resolved.scenario.time_limit_s,
+            lockstep_wall_s: self.lockstep().then(|| self.start.elapsed().as_secs_f64()),
+        }
+    }
+
+    fn print_progress(&mut self, running: &[bool]) {
+        if !self.options.quiet && self.last_progress.elapsed() > Duration::from_secs(1) {
+            self.last_progress = Instant::now();
+            if let Some(line) = self.monitor.progress_line(running) {
                 eprintln!("{line}");
             }
         }
     }
-    let (outcome, reason) = outcome.expect("loop ends with an outcome");
-    if !quiet {
-        eprintln!("caging: stopping ({reason})");
-    }
 
-    // Stop and reap everything, then read what the children wrote.
-    supervisor.stop_all(Duration::from_secs(3));
-    drop(gate_sync);
-    drop(estimate_subs);
-    drop(control_subs);
-    drop(status_sub);
-    drop(world_sub);
-    drop(node);
-    let _ = liveliness::remove_run(&namespace);
-    let leftover_shm: Vec<String> = liveliness::shm_entries(&namespace)
-        .iter()
-        .map(|p| p.display().to_string())
-        .collect();
-
-    let end = RunEnd {
-        outcome,
-        reason,
-        run_id,
-        mode,
-        wall_time_s: start.elapsed().as_secs_f64(),
-        processes: supervisor
-            .children()
+    /// Stops and reaps the group, removes its shared memory, closes the recording and writes
+    /// the outputs.
+    fn finish(
+        mut self,
+        options: &RunOptions,
+        outcome: Outcome,
+        reason: String,
+    ) -> anyhow::Result<Report> {
+        self.supervisor.stop_all(Duration::from_secs(3));
+        drop(self.ports);
+        let _ = liveliness::remove_run(&self.namespace);
+        let leftover_shm = liveliness::shm_entries(&self.namespace)
             .iter()
-            .map(|c| ProcessEntry {
-                name: c.name.clone(),
-                pid: c.pid(),
-                exit: c.exit.map_or("unknown".to_string(), |s| s.to_string()),
-            })
-            .collect(),
-        leftover_shm,
-    };
-    let agent_file = |i: usize| out.join("agents").join(format!("robot-{i}.json"));
-    let agent_files: Vec<Option<serde_json::Value>> =
-        (0..n).map(|i| read_json(&agent_file(i))).collect();
-    let world_sim = read_json(&out.join("world-sim.json"));
-    for i in 0..n {
-        if let Ok(bytes) = std::fs::read(agent_file(i)) {
-            recorder.attach(
+            .map(|p| p.display().to_string())
+            .collect();
+        let end = RunEnd {
+            outcome,
+            reason,
+            run_id: self.namespace.run_id().to_string(),
+            mode: options.mode,
+            wall_time_s: self.start.elapsed().as_secs_f64(),
+            processes: process_entries(&self.supervisor),
+            leftover_shm,
+        };
+        let out = &options.out;
+        let n = options.resolved.robot_count();
+        let agents: Vec<Option<AgentStats>> = (0..n)
+            .map(|i| stats_file(&agent_stats_path(out, i)))
+            .collect();
+        let world_sim: Option<WorldSimStats> = stats_file(&world_sim_stats_path(out));
+        for i in 0..n {
+            attach_file(
+                &self.recorder,
+                &agent_stats_path(out, i),
                 &format!("agents/robot-{i}.json"),
-                "application/json",
-                &bytes,
             )?;
         }
+        attach_file(&self.recorder, &world_sim_stats_path(out), "world-sim.json")?;
+        self.monitor.observe(&Observation::End {
+            now_ns: self.now_ns,
+            end: end.clone(),
+        });
+        self.recorder.finish(self.now_ns, &end)?;
+        let report = self
+            .monitor
+            .report(&options.resolved, &end, &agents, world_sim)?;
+        write_outputs(out, &options.resolved, &report, self.monitor.trace())?;
+        Ok(report)
     }
-    if let Ok(bytes) = std::fs::read(out.join("world-sim.json")) {
-        recorder.attach("world-sim.json", "application/json", &bytes)?;
-    }
-    recorder.finish(last_now_ns, &end)?;
-
-    let report = monitor.report(&resolved, &end, &agent_files, world_sim)?;
-    write_outputs(&out, &resolved, &report, monitor.trace())?;
-    if !quiet {
-        print_summary(&report, &out);
-    }
-    Ok(report.exit_code)
 }
 
-/// `[i]`: agent i's process is running and not stopped.
-fn running_agents(supervisor: &Supervisor, n: usize) -> Vec<bool> {
-    (0..n)
-        .map(|i| {
-            supervisor
-                .find(&format!("robot-{i}"))
-                .is_some_and(|c| c.running() && !c.stalled)
+/// Hands an observation to the recorder. (The recorder's own `observe` will replace this.)
+fn record(recorder: &Recorder, monitor: &Monitor, observation: &Observation) -> anyhow::Result<()> {
+    match observation {
+        Observation::Look { now_ns, look } => recorder.look(*now_ns, look),
+        Observation::World(w) => recorder.world(w, monitor.monitors(w.tick)),
+        Observation::Estimate(e) => recorder.estimate(e),
+        Observation::Status(s) => recorder.status(s),
+        Observation::Control(c) => recorder.control(c),
+        // Recorded by `Recorder::finish`.
+        Observation::End { .. } => Ok(()),
+    }
+}
+
+/// The recording, with the scenario and the fault list attached.
+fn open_recorder(options: &RunOptions, run_id: &str, start_ns: u64) -> anyhow::Result<Recorder> {
+    let scenario = &options.resolved.scenario;
+    let mut metadata = std::collections::BTreeMap::new();
+    metadata.insert("run_id".to_string(), run_id.to_string());
+    metadata.insert("scenario".to_string(), scenario.name.clone());
+    metadata.insert(
+        "mode".to_string(),
+        format!("{:?}", options.mode).to_lowercase(),
+    );
+    let path = options.out.join("run.mcap");
+    let recorder = Recorder::create(&path, options.resolved.robot_count(), start_ns, metadata)?;
+    recorder.attach(
+        "scenario.toml",
+        "application/toml",
+        scenario.to_toml().as_bytes(),
+    )?;
+    recorder.attach(
+        "faults.json",
+        "application/json",
+        &serde_json::to_vec_pretty(&options.faults)?,
+    )?;
+    Ok(recorder)
+}
+
+fn process_entries(supervisor: &Supervisor) -> Vec<ProcessEntry> {
+    supervisor
+        .children()
+        .iter()
+        .map(|c| ProcessEntry {
+            name: c.name.clone(),
+            pid: c.pid(),
+            exit: c.exit.map_or("unknown".to_string(), |s| s.to_string()),
         })
         .collect()
 }
 
-fn read_json(path: &Path) -> Option<serde_json::Value> {
-    std::fs::read_to_string(path)
-        .ok()
-        .and_then(|t| serde_json::from_str(&t).ok())
-}
-
-/// Writes report.json, trace.csv and the plots into `out`.
-pub fn write_outputs(
-    out: &Path,
-    resolved: &ResolvedScenario,
-    report: &Report,
-    trace: &[TraceRow],
-) -> anyhow::Result<()> {
-    report.write(&out.join("report.json"))?;
-    write_trace(&out.join("trace.csv"), resolved.robot_count(), trace)?;
-    let object = resolved.object_polygon();
-    if let Err(e) =
-        crate::plots::trajectory_svg(&out.join("trajectory.svg"), resolved, &object, trace)
-    {
-        tracing::warn!("cannot draw trajectory.svg: {e}");
+/// A child's stats file; `None` when it wrote none (it was killed) or it does not read.
+fn stats_file<T: serde::de::DeserializeOwned>(path: &Path) -> Option<T> {
+    if !path.exists() {
+        return None;
     }
-    if let Err(e) = crate::plots::loops_svg(&out.join("loops.svg"), &report.agents) {
-        tracing::warn!("cannot draw loops.svg: {e}");
-    }
-    Ok(())
-}
-
-/// `caging report`: rebuilds report.json, trace.csv and the plots of a run from its
-/// recording, by feeding the launcher's observations back through the same monitor.
-pub fn report_from_recording(recording_path: &Path, out: &Path) -> anyhow::Result<Report> {
-    let recording = Recording::read(recording_path)?;
-    let toml = recording
-        .attachments
-        .get("scenario.toml")
-        .with_context(|| {
-            format!(
-                "{}: no scenario.toml attachment (not a caging recording?)",
-                recording_path.display()
-            )
-        })?;
-    let toml = String::from_utf8_lossy(toml);
-    let resolved = Scenario::from_toml(&toml, "the recording's scenario.toml")
-        .and_then(|s| s.resolve())
-        .with_context(|| format!("{}: its scenario", recording_path.display()))?;
-    let faults = recording.faults()?;
-    let mut end = None;
-    let mode = recording
-        .messages
-        .iter()
-        .find_map(|m| match m {
-            Recorded::End(e) => Some(e.mode),
-            _ => None,
-        })
-        .with_context(|| {
-            format!(
-                "{}: the run's end was not recorded (the launcher was killed?)",
-                recording_path.display()
-            )
-        })?;
-    let mut monitor = Monitor::new(&resolved, &faults, mode);
-    for message in &recording.messages {
-        match message {
-            Recorded::Look(Look::Begin { now_ns }) => monitor.begin_look(*now_ns),
-            Recorded::Look(Look::FaultInjected { fault, running, .. }) => {
-                monitor.fault_injected(*fault, running)
-            }
-            Recorded::Look(Look::End { running }) => monitor.end_look(running),
-            Recorded::World(w) => monitor.world(w),
-            Recorded::Status(s) => monitor.status(s),
-            Recorded::Control(c) => monitor.control(c),
-            Recorded::End(e) => end = Some(e.clone()),
+    match read_stats(path) {
+        Ok(stats) => Some(stats),
+        Err(e) => {
+            tracing::warn!("{:#}", anyhow::Error::new(e));
+            None
         }
     }
-    let end = end.expect("found above");
-    let n = resolved.robot_count();
-    let agent_files: Vec<Option<serde_json::Value>> = (0..n)
-        .map(|i| recording.attachment_json(&format!("agents/robot-{i}.json")))
-        .collect();
-    let report = monitor.report(
-        &resolved,
-        &end,
-        &agent_files,
-        recording.attachment_json("world-sim.json"),
-    )?;
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    write_outputs(out, &resolved, &report, monitor.trace())?;
-    Ok(report)
 }
 
-fn print_summary(report: &Report, out: &Path) {
-    let outcome = serde_json::to_value(report.outcome)
-        .ok()
-        .and_then(|v| v.as_str().map(str::to_string))
-        .unwrap_or_default();
-    println!("outcome: {outcome} ({})", report.reason);
-    if let Some(t) = report.time_to_goal_s {
-        println!("time to goal: {t:.2} s");
+/// Attaches a child's stats file to the recording, if it wrote one.
+fn attach_file(recorder: &Recorder, path: &Path, name: &str) -> anyhow::Result<()> {
+    if let Ok(bytes) = std::fs::read(path) {
+        recorder.attach(name, "application/json", &bytes)?;
     }
-    println!(
-        "closure: first at {}, claimed {:.1}% of ticks, truly caged {:.1}% ({:.1}% since first closure), {} soundness violations",
-        report
-            .closure
-            .first_established_s
-            .map_or("never".to_string(), |t| format!("{t:.2} s")),
-        100.0 * report.closure.claimed_fraction,
-        100.0 * report.closure.true_fraction,
-        100.0 * report.closure.true_fraction_since_first,
-        report.closure.soundness_violations
-    );
-    for a in &report.agents {
-        println!(
-            "  {}: {} cycles, {} overruns, compute p99 {:.1} µs, wake-late p99 {:.1} µs (budget {} ms)",
-            a.name, a.cycles, a.overruns, a.compute_us.p99, a.wake_late_us.p99, a.budget_ms
-        );
-    }
-    println!(
-        "latency truth→control p50 {:.0} µs, p99 {:.0} µs",
-        report.latency.truth_to_control_us.p50, report.latency.truth_to_control_us.p99
-    );
-    println!("report: {}", out.join("report.json").display());
-    println!("trace:  {}", out.join("trace.csv").display());
-    println!(
-        "plots:  {} and {}",
-        out.join("trajectory.svg").display(),
-        out.join("loops.svg").display()
-    );
+    Ok(())
 }

@@ -141,3 +141,150 @@ fn bad_fault_options_are_usage_errors() {
         );
     }
 }
+
+#[test]
+fn help_lists_the_exit_codes_and_what_ctrl_c_does() {
+    let out = run_caging(&["--help"], Duration::from_secs(30));
+    assert_eq!(out.status.code(), Some(0));
+    let help = String::from_utf8_lossy(&out.stdout);
+    for code in ["0 ", "1 ", "2 ", "70 "] {
+        assert!(
+            help.lines().any(|l| l.trim_start().starts_with(code)),
+            "exit code {code}missing from --help:\n{help}"
+        );
+    }
+    assert!(help.contains("Ctrl-C / SIGTERM"), "{help}");
+    assert!(help.contains("--log-level"), "{help}");
+}
+
+#[test]
+fn clap_usage_errors_exit_2() {
+    for args in [
+        &["run", "--no-such-option"][..],
+        &["no-such-command"],
+        &["run", "--mode", "sometimes"],
+        &["run", "--log-level", "caging=loud"],
+    ] {
+        let out = run_caging(args, Duration::from_secs(30));
+        assert_eq!(
+            out.status.code(),
+            Some(2),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}
+
+/// The default scenario cut to `seconds` of simulated time, written under the test's folder.
+fn short_default(dir: &std::path::Path, seconds: f64) -> std::path::PathBuf {
+    std::fs::create_dir_all(dir).unwrap();
+    let text = std::fs::read_to_string(scenario("default.toml")).unwrap();
+    let short = text.replace(
+        "time_limit_s = 90.0",
+        &format!("time_limit_s = {seconds:?}"),
+    );
+    assert_ne!(short, text, "default.toml sets time_limit_s = 90.0");
+    let file = dir.join("short.toml");
+    std::fs::write(&file, short).unwrap();
+    file
+}
+
+#[test]
+fn children_log_at_the_level_asked_for_without_terminal_colours() {
+    let dir = out_dir("log-level");
+    let file = short_default(&dir, 1.0);
+    let run_dir = dir.join("run");
+    // The test harness sets RUST_LOG=warn: --log-level wins over it.
+    let out = run_caging(
+        &[
+            "run",
+            file.to_str().unwrap(),
+            "--mode",
+            "lockstep",
+            "--quiet",
+            "--log-level",
+            "info",
+            "--out",
+            run_dir.to_str().unwrap(),
+        ],
+        Duration::from_secs(120),
+    );
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "a 1 s run times out: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let agent_log = std::fs::read_to_string(run_dir.join("logs/robot-0.log")).unwrap();
+    assert!(
+        agent_log.contains("INFO") && agent_log.contains("loop starting"),
+        "robot-0 did not log at info: {agent_log}"
+    );
+    for entry in std::fs::read_dir(run_dir.join("logs")).unwrap() {
+        let path = entry.unwrap().path();
+        let log = std::fs::read(&path).unwrap();
+        assert!(
+            !log.contains(&0x1b),
+            "{} holds terminal escape codes",
+            path.display()
+        );
+    }
+    assert_clean_run(&run_report(&run_dir));
+}
+
+#[test]
+fn caging_report_prints_the_outcome_and_summary_as_caging_run_did() {
+    let dir = out_dir("report-summary");
+    let file = short_default(&dir, 1.0);
+    let run_dir = dir.join("run");
+    let run = run_caging(
+        &[
+            "run",
+            file.to_str().unwrap(),
+            "--mode",
+            "lockstep",
+            "--out",
+            run_dir.to_str().unwrap(),
+        ],
+        Duration::from_secs(120),
+    );
+    assert_eq!(run.status.code(), Some(1));
+    let rebuilt_dir = dir.join("rebuilt");
+    let rebuilt = run_caging(
+        &[
+            "report",
+            run_dir.to_str().unwrap(),
+            "--out",
+            rebuilt_dir.to_str().unwrap(),
+        ],
+        Duration::from_secs(60),
+    );
+    assert_eq!(
+        rebuilt.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&rebuilt.stderr)
+    );
+    let run_out = String::from_utf8_lossy(&run.stdout).replace(run_dir.to_str().unwrap(), "DIR");
+    let rebuilt_out =
+        String::from_utf8_lossy(&rebuilt.stdout).replace(rebuilt_dir.to_str().unwrap(), "DIR");
+    assert!(
+        run_out.starts_with("outcome: timeout (time limit 1 s reached)\n"),
+        "{run_out}"
+    );
+    assert_eq!(run_out, rebuilt_out);
+}
+
+#[test]
+fn caging_report_of_a_damaged_recording_exits_2() {
+    let dir = out_dir("report-damaged");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("run.mcap"), b"not an mcap file").unwrap();
+    let out = run_caging(&["report", dir.to_str().unwrap()], Duration::from_secs(30));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("not a readable caging recording"),
+        "{stderr}"
+    );
+}

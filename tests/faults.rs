@@ -5,10 +5,11 @@ mod common;
 
 use std::time::{Duration, Instant};
 
+use caging::report::{FaultRecord, Outcome, Report};
 use common::*;
 
 /// Runs `scenario_file` with extra launcher arguments; returns (exit code, report).
-fn run_with(test: &str, scenario_file: &str, extra: &[&str]) -> (Option<i32>, serde_json::Value) {
+fn run_with(test: &str, scenario_file: &str, extra: &[&str]) -> (Option<i32>, Report) {
     let out = out_dir(test);
     let path = scenario(scenario_file);
     let mut args = vec![
@@ -20,22 +21,17 @@ fn run_with(test: &str, scenario_file: &str, extra: &[&str]) -> (Option<i32>, se
     ];
     args.extend_from_slice(extra);
     let output = run_caging(&args, Duration::from_secs(300));
-    let report = read_report(&out);
+    let report = run_report(&out);
     eprintln!(
-        "{test}: outcome {} ({}), faults {}",
-        report["outcome"], report["reason"], report["faults"]
+        "{test}: outcome {:?} ({}), faults {:?}",
+        report.outcome, report.reason, report.faults
     );
     (output.status.code(), report)
 }
 
-fn fault(report: &serde_json::Value, k: usize) -> &serde_json::Value {
-    &report["faults"][k]
-}
-
-fn detected_ms(f: &serde_json::Value) -> f64 {
-    f["detected_after_ms"]
-        .as_f64()
-        .unwrap_or_else(|| panic!("fault never detected: {f}"))
+fn detected_ms(f: &FaultRecord) -> f64 {
+    f.detected_after_ms
+        .unwrap_or_else(|| panic!("fault never detected: {f:?}"))
 }
 
 #[test]
@@ -46,17 +42,17 @@ fn killing_one_of_five_mid_transport_still_reaches_the_goal_caged_throughout() {
         "pentagon-5.toml",
         &["--kill", "robot-2@12"],
     );
-    assert_eq!(report["outcome"], "goal_reached", "{}", report["reason"]);
+    assert_eq!(report.outcome, Outcome::GoalReached, "{}", report.reason);
     assert_eq!(code, Some(0));
-    let f = fault(&report, 0);
+    let f = &report.faults[0];
     assert!(
         detected_ms(f) <= 100.0,
         "neighbours took {} ms to notice",
         detected_ms(f)
     );
-    assert!(f["recaged_after_s"].as_f64().is_some(), "{f}");
-    assert_eq!(f["caged_throughout"], true, "{f}");
-    assert_clean(&report);
+    assert!(f.recaged_after_s.is_some(), "{f:?}");
+    assert!(f.caged_throughout, "{f:?}");
+    assert_clean_run(&report);
 }
 
 #[test]
@@ -67,22 +63,19 @@ fn killing_two_of_six_one_after_the_other_still_reaches_the_goal_caged_throughou
         "hexagon-6.toml",
         &["--kill", "robot-1@10", "--kill", "robot-4@16"],
     );
-    assert_eq!(report["outcome"], "goal_reached", "{}", report["reason"]);
+    assert_eq!(report.outcome, Outcome::GoalReached, "{}", report.reason);
     for k in 0..2 {
-        let f = fault(&report, k);
-        assert!(detected_ms(f) <= 100.0, "{f}");
-        assert!(
-            f["recaged_after_s"].as_f64().is_some(),
-            "never re-caged: {f}"
-        );
-        assert_eq!(f["caged_throughout"], true, "{f}");
-        let moved = f["object_moved_before_recaged_m"].as_f64().unwrap();
+        let f = &report.faults[k];
+        assert!(detected_ms(f) <= 100.0, "{f:?}");
+        assert!(f.recaged_after_s.is_some(), "never re-caged: {f:?}");
+        assert!(f.caged_throughout, "{f:?}");
+        let moved = f.object_moved_before_recaged_m.unwrap();
         assert!(
             moved < 0.1,
-            "the object moved {moved} m before it was re-caged: {f}"
+            "the object moved {moved} m before it was re-caged: {f:?}"
         );
     }
-    assert_clean(&report);
+    assert_clean_run(&report);
 }
 
 /// world-sim or vision-stub killed: every agent reaches SafeStop within 100 ms, the run is
@@ -96,19 +89,15 @@ fn infrastructure_death(target: &str) {
         &["--kill", &kill],
     );
     assert_eq!(code, Some(1));
-    assert_eq!(report["outcome"], "aborted");
-    assert!(
-        report["reason"].as_str().unwrap().contains(target),
-        "{}",
-        report["reason"]
-    );
-    let f = fault(&report, 0);
+    assert_eq!(report.outcome, Outcome::Aborted);
+    assert!(report.reason.contains(target), "{}", report.reason);
+    let f = &report.faults[0];
     assert!(
         detected_ms(f) <= 100.0,
         "agents took {} ms to reach SafeStop",
         detected_ms(f)
     );
-    assert_clean(&report);
+    assert_clean_run(&report);
 }
 
 #[test]
@@ -125,38 +114,37 @@ fn killing_vision_stub_sends_every_agent_to_safe_stop_and_aborts_the_run() {
 fn a_stalled_agent_is_dropped_then_rejoins_and_the_run_reaches_the_goal() {
     let _group = one_group_at_a_time();
     let (code, report) = run_with("stall", "pentagon-5.toml", &["--stall", "robot-1@10:1.5"]);
-    assert_eq!(report["outcome"], "goal_reached", "{}", report["reason"]);
+    assert_eq!(report.outcome, Outcome::GoalReached, "{}", report.reason);
     assert_eq!(code, Some(0));
-    let f = fault(&report, 0);
-    assert!(detected_ms(f) <= 100.0, "{f}");
+    let f = &report.faults[0];
+    assert!(detected_ms(f) <= 100.0, "{f:?}");
     assert!(
-        f["recaged_after_s"].as_f64().is_some_and(|t| t >= 1.5),
-        "the stalled agent never rejoined: {f}"
+        f.recaged_after_s.is_some_and(|t| t >= 1.5),
+        "the stalled agent never rejoined: {f:?}"
     );
-    let robot1 = &report["agents"][1];
-    assert!(robot1["cycles"].as_u64().unwrap() > 0);
-    assert_clean(&report);
+    assert!(report.agents[1].cycles > 0);
+    assert_clean_run(&report);
 }
 
 #[test]
 fn corrupted_estimates_are_rejected_the_agent_stops_safely_and_then_resumes() {
     let _group = one_group_at_a_time();
     let (code, report) = run_with("corrupt", "square-4.toml", &["--corrupt", "robot-0@8:1"]);
-    assert_eq!(report["outcome"], "goal_reached", "{}", report["reason"]);
+    assert_eq!(report.outcome, Outcome::GoalReached, "{}", report.reason);
     assert_eq!(code, Some(0));
-    let f = fault(&report, 0);
+    let f = &report.faults[0];
     assert!(
         detected_ms(f) <= 100.0,
-        "robot-0 kept acting on corrupt input: {f}"
+        "robot-0 kept acting on corrupt input: {f:?}"
     );
-    assert!(report["agents"][0]["rejected_samples"].as_u64().unwrap() > 0);
+    assert!(report.agents[0].rejected_samples > 0);
     // world-sim validates every Control: none carried a NaN or absurd value.
-    assert_eq!(
-        report["world_sim"]["rejected_total"], 0,
-        "{}",
-        report["world_sim"]
-    );
-    assert_clean(&report);
+    let world_sim = report
+        .world_sim
+        .as_ref()
+        .expect("world-sim wrote its stats");
+    assert_eq!(world_sim.rejected_total, 0, "{world_sim:?}");
+    assert_clean_run(&report);
 }
 
 /// The PIDs of `parent`'s children, from /proc.
@@ -242,5 +230,5 @@ fn a_sigkilled_launcher_leaves_no_child_and_the_next_run_starts_clean() {
             .join(&run_id)
             .exists()
     );
-    assert_clean(&read_report(&next));
+    assert_clean_run(&run_report(&next));
 }

@@ -65,6 +65,16 @@ pub fn run_caging(args: &[&str], limit: Duration) -> Output {
     wait_with_watchdog(child, limit)
 }
 
+/// The run's report.json, as the launcher's own type.
+pub fn run_report(out: &Path) -> caging::report::Report {
+    let path = out.join("report.json");
+    let text = std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    serde_json::from_str(&text)
+        .unwrap_or_else(|e| panic!("{} is not a report: {e}", path.display()))
+}
+
+/// The run's report.json as plain JSON (for comparing two reports field by field).
 pub fn read_report(out: &Path) -> serde_json::Value {
     let path = out.join("report.json");
     let text = std::fs::read_to_string(&path)
@@ -94,19 +104,14 @@ pub fn process_exists(pid: i64) -> bool {
 
 /// Every child the report lists was reaped and no longer exists; nothing of the run is left
 /// in /dev/shm.
-pub fn assert_clean(report: &serde_json::Value) {
-    let run_id = report["run_id"].as_str().expect("run_id");
-    let processes = report["processes"].as_array().expect("processes");
-    assert!(!processes.is_empty());
-    for p in processes {
-        assert_ne!(p["exit"], "unknown", "{} was not reaped", p["name"]);
-        assert!(
-            !process_exists(p["pid"].as_i64().unwrap()),
-            "{} still exists",
-            p["name"]
-        );
+pub fn assert_clean_run(report: &caging::report::Report) {
+    let run_id = &report.run_id;
+    assert!(!report.processes.is_empty());
+    for p in &report.processes {
+        assert_ne!(p.exit, "unknown", "{} was not reaped", p.name);
+        assert!(!process_exists(i64::from(p.pid)), "{} still exists", p.name);
     }
-    assert_eq!(report["leftover_shm"].as_array().map(Vec::len), Some(0));
+    assert_eq!(report.leftover_shm, Vec::<String>::new());
     assert!(
         shm_of_run(run_id).is_empty(),
         "left in /dev/shm: {:?}",
@@ -114,6 +119,13 @@ pub fn assert_clean(report: &serde_json::Value) {
     );
     let root = Path::new("/tmp/caging-iox2").join(run_id);
     assert!(!root.exists(), "{} left behind", root.display());
+}
+
+/// [`assert_clean_run`] for a report read as plain JSON.
+pub fn assert_clean(report: &serde_json::Value) {
+    let report: caging::report::Report =
+        serde_json::from_value(report.clone()).expect("report.json is a report");
+    assert_clean_run(&report);
 }
 
 /// A launcher whose stderr lines arrive on a channel, read on a thread so that a hung launcher
