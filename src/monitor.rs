@@ -362,6 +362,17 @@ impl Monitor {
                 self.uncaged_since_s = Some(t);
             }
         }
+        self.follow_faults(w, caged, team_claims);
+        self.trace.push(self.trace_row(w, t, caged));
+        if w.object_at_goal == 1 && self.time_to_goal.is_none() {
+            self.time_to_goal = Some(t);
+        }
+    }
+
+    /// A monitored tick's part in each injected fault: caged throughout, how far the object
+    /// moved, and whether the team has re-caged it. `team_claims`: every running agent (at
+    /// least 3) claims closure.
+    fn follow_faults(&mut self, w: &WorldState, caged: bool, team_claims: bool) {
         let now_ns = self.now_ns;
         for f in self.faults.iter_mut() {
             let Some(injected) = f.injected_ns else {
@@ -398,11 +409,14 @@ impl Monitor {
                 }
             }
         }
+    }
+
+    fn trace_row(&self, w: &WorldState, t: f64, caged: bool) -> TraceRow {
         let statuses = &self.statuses;
-        self.trace.push(TraceRow {
+        TraceRow {
             t,
             object: [w.object_pose.x, w.object_pose.y, w.object_pose.theta],
-            robots: (0..n)
+            robots: (0..self.n)
                 .map(|i| {
                     let r = w.robots[i];
                     let s = statuses[i];
@@ -417,9 +431,6 @@ impl Monitor {
                 })
                 .collect(),
             caged,
-        });
-        if w.object_at_goal == 1 && self.time_to_goal.is_none() {
-            self.time_to_goal = Some(t);
         }
     }
 
