@@ -787,9 +787,9 @@ mod tests {
         assert_eq!(report(&monitor, &resolved).time_to_goal_s, Some(0.05));
     }
 
-    #[test]
-    fn a_killed_agent_is_detected_when_its_neighbours_statuses_drop_it_and_recaged_later() {
-        // Four robots: 0, 1 and 2 cage the object; robot 3 stands off and is killed at 1 s.
+    /// Four robots: 0, 1 and 2 cage the object, robot 3 stands off; it is to be killed at
+    /// 1 s.
+    fn robot_3_killed_at_1_s() -> (ResolvedScenario, Monitor) {
         let resolved = scenario(4);
         let kill = FaultSpec {
             kind: FaultKind::Kill,
@@ -797,7 +797,13 @@ mod tests {
             at_s: 1.0,
             duration_s: None,
         };
-        let mut monitor = Monitor::new(&resolved, &[kill], RunMode::Lockstep);
+        let monitor = Monitor::new(&resolved, &[kill], RunMode::Lockstep);
+        (resolved, monitor)
+    }
+
+    #[test]
+    fn a_killed_agent_is_detected_when_its_neighbours_statuses_drop_it_and_recaged_later() {
+        let (resolved, mut monitor) = robot_3_killed_at_1_s();
         let all = [true; 4];
         let before: Vec<AgentStatus> = (0..4).map(|i| status(i, 4, 990_000_000, false)).collect();
         look(&mut monitor, world(&resolved, 990, true), &before, &all);
@@ -872,14 +878,7 @@ mod tests {
 
     #[test]
     fn a_fault_never_shown_by_every_observer_has_no_detection_time() {
-        let resolved = scenario(4);
-        let kill = FaultSpec {
-            kind: FaultKind::Kill,
-            target: "robot-3".to_string(),
-            at_s: 1.0,
-            duration_s: None,
-        };
-        let mut monitor = Monitor::new(&resolved, &[kill], RunMode::Lockstep);
+        let (resolved, mut monitor) = robot_3_killed_at_1_s();
         let before: Vec<AgentStatus> = (0..4).map(|i| status(i, 4, 990_000_000, false)).collect();
         look(
             &mut monitor,

@@ -189,26 +189,31 @@ fn short_default(dir: &std::path::Path, seconds: f64) -> std::path::PathBuf {
     file
 }
 
+/// `caging run --mode lockstep` of `file` into `run_dir`, with `extra` arguments.
+fn lockstep_run(
+    file: &std::path::Path,
+    run_dir: &std::path::Path,
+    extra: &[&str],
+) -> std::process::Output {
+    let mut args = vec![
+        "run",
+        file.to_str().unwrap(),
+        "--mode",
+        "lockstep",
+        "--out",
+        run_dir.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    run_caging(&args, Duration::from_secs(120))
+}
+
 #[test]
 fn children_log_at_the_level_asked_for_without_terminal_colours() {
     let dir = out_dir("log-level");
     let file = short_default(&dir, 1.0);
     let run_dir = dir.join("run");
     // The test harness sets RUST_LOG=warn: --log-level wins over it.
-    let out = run_caging(
-        &[
-            "run",
-            file.to_str().unwrap(),
-            "--mode",
-            "lockstep",
-            "--quiet",
-            "--log-level",
-            "info",
-            "--out",
-            run_dir.to_str().unwrap(),
-        ],
-        Duration::from_secs(120),
-    );
+    let out = lockstep_run(&file, &run_dir, &["--quiet", "--log-level", "info"]);
     assert_eq!(
         out.status.code(),
         Some(1),
@@ -237,17 +242,7 @@ fn caging_report_prints_the_outcome_and_summary_as_caging_run_did() {
     let dir = out_dir("report-summary");
     let file = short_default(&dir, 1.0);
     let run_dir = dir.join("run");
-    let run = run_caging(
-        &[
-            "run",
-            file.to_str().unwrap(),
-            "--mode",
-            "lockstep",
-            "--out",
-            run_dir.to_str().unwrap(),
-        ],
-        Duration::from_secs(120),
-    );
+    let run = lockstep_run(&file, &run_dir, &[]);
     assert_eq!(run.status.code(), Some(1));
     let rebuilt_dir = dir.join("rebuilt");
     let rebuilt = run_caging(

@@ -21,6 +21,12 @@ fn run_with(test: &str, scenario_file: &str, extra: &[&str]) -> (Option<i32>, Re
     ];
     args.extend_from_slice(extra);
     let output = run_caging(&args, Duration::from_secs(300));
+    assert!(
+        out.join("report.json").is_file(),
+        "{test}: no report (exit {:?}); stderr:\n{}",
+        output.status.code(),
+        String::from_utf8_lossy(&output.stderr)
+    );
     let report = run_report(&out);
     eprintln!(
         "{test}: outcome {:?} ({}), faults {:?}",
