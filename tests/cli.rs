@@ -283,3 +283,18 @@ fn caging_report_of_a_damaged_recording_exits_2() {
         "{stderr}"
     );
 }
+
+#[test]
+fn a_run_folder_that_cannot_be_made_is_a_usage_error_and_nothing_starts() {
+    let out = run_caging(
+        &["run", "--out", "/proc/caging-cannot-write-here"],
+        Duration::from_secs(30),
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("cannot create the run folder /proc/caging-cannot-write-here"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("started"), "{stderr}");
+}
