@@ -71,7 +71,7 @@ pub fn run(options: RunOptions) -> Result<i32, RunError> {
     if !options.quiet {
         eprintln!("caging: stopping ({reason})");
     }
-    let report = live.finish(&options, outcome, reason)?;
+    let report = live.finish(outcome, reason)?;
     if !options.quiet {
         print_summary(&report, &options.out);
     }
@@ -419,12 +419,8 @@ impl<'a> Live<'a> {
 
     /// Stops and reaps the group, removes its shared memory, closes the recording and writes
     /// the outputs.
-    fn finish(
-        mut self,
-        options: &RunOptions,
-        outcome: Outcome,
-        reason: String,
-    ) -> anyhow::Result<Report> {
+    fn finish(mut self, outcome: Outcome, reason: String) -> anyhow::Result<Report> {
+        let options = self.options;
         self.supervisor.stop_all(Duration::from_secs(3));
         drop(self.ports);
         let _ = liveliness::remove_run(&self.namespace);
