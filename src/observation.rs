@@ -31,7 +31,7 @@ pub enum Observation {
 }
 
 /// What the launcher did or saw outside the samples, in order.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Look {
     /// A look begins at `now_ns` (the clock the run's stamps use).
@@ -48,7 +48,7 @@ pub enum Look {
 }
 
 /// How a run ended, as the launcher saw it: everything in the report the monitor cannot know.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct RunEnd {
     pub outcome: Outcome,
     pub reason: String,

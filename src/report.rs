@@ -19,6 +19,7 @@ use crate::faults::FaultKind;
     clap::ValueEnum,
     serde::Serialize,
     serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[serde(rename_all = "lowercase")]
 pub enum RunMode {
@@ -29,7 +30,7 @@ pub enum RunMode {
     Lockstep,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Outcome {
     GoalReached,
@@ -102,7 +103,7 @@ pub struct FaultRecord {
     pub object_moved_before_recaged_m: Option<f64>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct ProcessEntry {
     pub name: String,
     pub pid: i32,

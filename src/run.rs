@@ -17,8 +17,8 @@ use caging_runtime::{
 
 use crate::faults::{FaultKind, FaultSpec};
 use crate::monitor::{Monitor, monitor_every, robot_index};
-use crate::observation::{Look, RunEnd};
-use crate::recording::{Recorded, Recorder, Recording};
+use crate::observation::{Look, Observation, RunEnd};
+use crate::recording::{Recorder, Recording};
 use crate::report::{Outcome, ProcessEntry, Report, RunMode, TraceRow, write_trace};
 use crate::supervisor::Supervisor;
 
@@ -211,7 +211,8 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
         metadata.insert("run_id".to_string(), run_id.clone());
         metadata.insert("scenario".to_string(), scenario.name.clone());
         metadata.insert("mode".to_string(), format!("{mode:?}").to_lowercase());
-        let r = Recorder::create(&out.join("run.mcap"), n, start_ns, metadata)?;
+        let monitor_every = crate::monitor::monitor_every(&resolved);
+        let r = Recorder::create(&out.join("run.mcap"), n, start_ns, monitor_every, metadata)?;
         r.attach(
             "scenario.toml",
             "application/toml",
@@ -503,7 +504,11 @@ pub fn run(options: RunOptions) -> anyhow::Result<i32> {
     if let Ok(bytes) = std::fs::read(out.join("world-sim.json")) {
         recorder.attach("world-sim.json", "application/json", &bytes)?;
     }
-    recorder.finish(last_now_ns, &end)?;
+    recorder.observe(&Observation::End {
+        now_ns: last_now_ns,
+        end: end.clone(),
+    })?;
+    recorder.finish()?;
 
     let report = monitor.report(&resolved, &end, &agent_files, world_sim)?;
     write_outputs(&out, &resolved, &report, monitor.trace())?;
@@ -570,31 +575,32 @@ pub fn report_from_recording(recording_path: &Path, out: &Path) -> anyhow::Resul
         .with_context(|| format!("{}: its scenario", recording_path.display()))?;
     let faults = recording.faults()?;
     let mut end = None;
-    let mode = recording
-        .messages
-        .iter()
-        .find_map(|m| match m {
-            Recorded::End(e) => Some(e.mode),
-            _ => None,
-        })
-        .with_context(|| {
-            format!(
-                "{}: the run's end was not recorded (the launcher was killed?)",
-                recording_path.display()
-            )
-        })?;
+    let mode = recording.end().map(|e| e.mode).with_context(|| {
+        format!(
+            "{}: the run's end was not recorded (the launcher was killed?)",
+            recording_path.display()
+        )
+    })?;
     let mut monitor = Monitor::new(&resolved, &faults, mode);
-    for message in &recording.messages {
-        match message {
-            Recorded::Look(Look::Begin { now_ns }) => monitor.begin_look(*now_ns),
-            Recorded::Look(Look::FaultInjected { fault, running, .. }) => {
-                monitor.fault_injected(*fault, running)
-            }
-            Recorded::Look(Look::End { running }) => monitor.end_look(running),
-            Recorded::World(w) => monitor.world(w),
-            Recorded::Status(s) => monitor.status(s),
-            Recorded::Control(c) => monitor.control(c),
-            Recorded::End(e) => end = Some(e.clone()),
+    for observation in &recording.observations {
+        match observation {
+            Observation::Look {
+                look: Look::Begin { now_ns },
+                ..
+            } => monitor.begin_look(*now_ns),
+            Observation::Look {
+                look: Look::FaultInjected { fault, running, .. },
+                ..
+            } => monitor.fault_injected(*fault, running),
+            Observation::Look {
+                look: Look::End { running },
+                ..
+            } => monitor.end_look(running),
+            Observation::World(w) => monitor.world(w),
+            Observation::Estimate(_) => {}
+            Observation::Status(s) => monitor.status(s),
+            Observation::Control(c) => monitor.control(c),
+            Observation::End { end: e, .. } => end = Some(e.clone()),
         }
     }
     let end = end.expect("found above");

@@ -7,6 +7,8 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
+use crate::report::{Outcome, Report, RunMode};
+
 #[derive(Debug, clap::Args)]
 pub struct SoakArgs {
     /// Scenario to soak (needs at least 3 + K robots).
@@ -23,15 +25,18 @@ pub struct SoakArgs {
     pub out: PathBuf,
     /// Run the trials in realtime (kills land on the wall clock) or lockstep (each trial
     /// replays exactly; detection times are then simulated).
-    #[arg(long, value_enum, default_value_t = crate::report::RunMode::Realtime)]
-    pub mode: crate::report::RunMode,
+    #[arg(long, value_enum, default_value_t = RunMode::Realtime)]
+    pub mode: RunMode,
 }
 
 #[derive(Debug, Serialize)]
 struct Trial {
     seed: u64,
     exit_code: Option<i32>,
+    /// The report's outcome, or "no report".
     outcome: String,
+    #[serde(skip)]
+    goal_reached: bool,
     caged_throughout: bool,
     worst_detection_ms: Option<f64>,
     hung: bool,
@@ -39,9 +44,16 @@ struct Trial {
     leftover_processes: Vec<String>,
 }
 
+impl Trial {
+    /// The goal was reached with the object caged throughout every fault.
+    fn succeeded(&self) -> bool {
+        self.goal_reached && self.caged_throughout
+    }
+}
+
 #[derive(Debug, Serialize)]
 struct Summary {
-    mode: crate::report::RunMode,
+    mode: RunMode,
     scenario: String,
     trials: u64,
     kills_per_trial: usize,
@@ -53,7 +65,15 @@ struct Summary {
     runs: Vec<Trial>,
 }
 
-fn process_alive(pid: i64) -> bool {
+/// The outcome as report.json spells it.
+fn outcome_name(outcome: Outcome) -> String {
+    serde_json::to_value(outcome)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_string))
+        .unwrap_or_default()
+}
+
+fn process_alive(pid: i32) -> bool {
     std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| !s.contains(") Z "))
 }
 
@@ -99,13 +119,15 @@ fn run_trial(exe: &Path, args: &SoakArgs, seed: u64, time_limit_s: f64) -> anyho
         }
         std::thread::sleep(Duration::from_millis(100));
     };
-    let report: Option<serde_json::Value> = std::fs::read_to_string(dir.join("report.json"))
+    // A report that is missing or does not parse leaves the trial failed ("no report").
+    let report: Option<Report> = std::fs::read_to_string(dir.join("report.json"))
         .ok()
         .and_then(|t| serde_json::from_str(&t).ok());
     let mut trial = Trial {
         seed,
         exit_code: status.and_then(|s| s.code()),
         outcome: "no report".to_string(),
+        goal_reached: false,
         caged_throughout: false,
         worst_detection_ms: None,
         hung,
@@ -113,24 +135,22 @@ fn run_trial(exe: &Path, args: &SoakArgs, seed: u64, time_limit_s: f64) -> anyho
         leftover_processes: Vec::new(),
     };
     if let Some(r) = report {
-        trial.outcome = r["outcome"].as_str().unwrap_or("?").to_string();
-        let faults = r["faults"].as_array().cloned().unwrap_or_default();
-        trial.caged_throughout = faults.iter().all(|f| f["caged_throughout"] == true)
-            && r["closure"]["soundness_violations"] == 0;
-        trial.worst_detection_ms = faults
+        trial.outcome = outcome_name(r.outcome);
+        trial.goal_reached = r.outcome == Outcome::GoalReached;
+        trial.caged_throughout =
+            r.faults.iter().all(|f| f.caged_throughout) && r.closure.soundness_violations == 0;
+        trial.worst_detection_ms = r
+            .faults
             .iter()
-            .map(|f| f["detected_after_ms"].as_f64().unwrap_or(f64::INFINITY))
+            .map(|f| f.detected_after_ms.unwrap_or(f64::INFINITY))
             .reduce(f64::max);
-        if let Some(run_id) = r["run_id"].as_str() {
-            trial.leftover_shm = shm_with_prefix(&format!("cg_{run_id}_"));
-        }
-        for p in r["processes"].as_array().into_iter().flatten() {
-            if p["pid"].as_i64().is_some_and(process_alive) {
-                trial
-                    .leftover_processes
-                    .push(p["name"].as_str().unwrap_or("?").to_string());
-            }
-        }
+        trial.leftover_shm = shm_with_prefix(&format!("cg_{}_", r.run_id));
+        trial.leftover_processes = r
+            .processes
+            .iter()
+            .filter(|p| process_alive(p.pid))
+            .map(|p| p.name.clone())
+            .collect();
     }
     Ok(trial)
 }
@@ -151,7 +171,7 @@ pub fn run(args: SoakArgs) -> anyhow::Result<i32> {
     let mut runs = Vec::new();
     for seed in 1..=args.trials {
         let trial = run_trial(&exe, &args, seed, resolved.scenario.time_limit_s)?;
-        let ok = trial.outcome == "goal_reached" && trial.caged_throughout;
+        let ok = trial.succeeded();
         eprintln!(
             "soak {seed}/{}: {} caged_throughout={} detection={} ms{}{}",
             args.trials,
@@ -165,10 +185,7 @@ pub fn run(args: SoakArgs) -> anyhow::Result<i32> {
         );
         runs.push(trial);
     }
-    let successes = runs
-        .iter()
-        .filter(|t| t.outcome == "goal_reached" && t.caged_throughout)
-        .count() as u64;
+    let successes = runs.iter().filter(|t| t.succeeded()).count() as u64;
     let leftovers = runs
         .iter()
         .map(|t| (t.leftover_shm.len() + t.leftover_processes.len()) as u64)

@@ -1,0 +1,163 @@
+//! Reading `run.mcap` back: the observations in file order, for `caging report`.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use anyhow::{Context, bail};
+use serde::de::DeserializeOwned;
+
+use super::{
+    CONTROL_PREFIX, END, EPOCH_KEY, ESTIMATE_PREFIX, LOOK, OBJECT_POSE, ROBOT_POSES, STATUS_PREFIX,
+    WORLD,
+};
+use crate::faults::FaultSpec;
+use crate::observation::{Observation, RunEnd};
+
+/// What one channel of a recording holds.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ChannelStats {
+    pub messages: u64,
+    pub schema_name: String,
+    pub schema_encoding: String,
+    pub message_encoding: String,
+    pub first_log_ns: u64,
+    pub last_log_ns: u64,
+    /// Every message's log time at or after the one before it.
+    pub monotonic: bool,
+}
+
+/// A whole recording read back.
+pub struct Recording {
+    /// Everything the launcher observed, in the order it did (the Foxglove views are not
+    /// observations and are left out).
+    pub observations: Vec<Observation>,
+    /// By topic.
+    pub channels: BTreeMap<String, ChannelStats>,
+    pub attachments: BTreeMap<String, Vec<u8>>,
+    pub metadata: BTreeMap<String, String>,
+}
+
+impl Recording {
+    pub fn read(path: &Path) -> anyhow::Result<Self> {
+        let bytes = std::fs::read(path)
+            .with_context(|| format!("cannot read the recording {}", path.display()))?;
+        let bad = |what: &str| format!("{}: {what}", path.display());
+        let summary = mcap::Summary::read(&bytes).with_context(|| bad("not an MCAP file"))?;
+        let mut attachments = BTreeMap::new();
+        let mut metadata = BTreeMap::new();
+        if let Some(summary) = &summary {
+            for index in &summary.attachment_indexes {
+                let attachment = mcap::read::attachment(&bytes, index)
+                    .with_context(|| bad(&format!("attachment {}", index.name)))?;
+                attachments.insert(attachment.name.clone(), attachment.data.into_owned());
+            }
+            for index in &summary.metadata_indexes {
+                let m = mcap::read::metadata(&bytes, index).with_context(|| bad("metadata"))?;
+                metadata.extend(m.metadata);
+            }
+        }
+        // Log times count from the epoch; the launcher's own stamps are given back from it.
+        let epoch_ns: u64 = metadata
+            .get(EPOCH_KEY)
+            .with_context(|| {
+                bad(&format!(
+                    "no `{EPOCH_KEY}` metadata (not a caging recording?)"
+                ))
+            })?
+            .parse()
+            .with_context(|| bad(&format!("a bad `{EPOCH_KEY}` metadata")))?;
+
+        let mut observations = Vec::new();
+        let mut channels: BTreeMap<String, ChannelStats> = BTreeMap::new();
+        for message in mcap::MessageStream::new(&bytes).with_context(|| bad("not an MCAP file"))? {
+            let message = message.with_context(|| bad("a damaged message"))?;
+            let topic = message.channel.topic.as_str();
+            let schema = message.channel.schema.as_ref();
+            let stats = channels
+                .entry(topic.to_string())
+                .or_insert_with(|| ChannelStats {
+                    schema_name: schema.map_or(String::new(), |s| s.name.clone()),
+                    schema_encoding: schema.map_or(String::new(), |s| s.encoding.clone()),
+                    message_encoding: message.channel.message_encoding.clone(),
+                    first_log_ns: message.log_time,
+                    monotonic: true,
+                    ..ChannelStats::default()
+                });
+            stats.messages += 1;
+            stats.monotonic &= message.log_time >= stats.last_log_ns;
+            stats.last_log_ns = message.log_time;
+            fn parse<T: DeserializeOwned>(data: &[u8], topic: &str) -> anyhow::Result<T> {
+                serde_json::from_slice(data).with_context(|| format!("a bad message on {topic}"))
+            }
+            let data = &message.data;
+            let stamp = || {
+                epoch_ns
+                    .checked_add(message.publish_time)
+                    .with_context(|| format!("a publish time out of range on {topic}"))
+            };
+            let observation = if topic == WORLD {
+                Observation::World(Box::new(parse(data, topic)?))
+            } else if topic == LOOK {
+                Observation::Look {
+                    now_ns: stamp()?,
+                    look: parse(data, topic)?,
+                }
+            } else if topic == END {
+                Observation::End {
+                    now_ns: stamp()?,
+                    end: parse(data, topic)?,
+                }
+            } else if topic.starts_with(ESTIMATE_PREFIX) {
+                Observation::Estimate(Box::new(parse(data, topic)?))
+            } else if topic.starts_with(CONTROL_PREFIX) {
+                Observation::Control(parse(data, topic)?)
+            } else if topic.starts_with(STATUS_PREFIX) {
+                // The status message's `mode_name` is for readers of the file; not a field.
+                Observation::Status(parse(data, topic)?)
+            } else if topic == OBJECT_POSE || topic == ROBOT_POSES {
+                continue; // views of the world states, for Foxglove
+            } else {
+                continue; // a channel of another writer: nothing the report needs
+            };
+            observations.push(observation);
+        }
+        Ok(Self {
+            observations,
+            channels,
+            attachments,
+            metadata,
+        })
+    }
+
+    /// How the run ended, if its end was recorded.
+    pub fn end(&self) -> Option<&RunEnd> {
+        self.observations.iter().rev().find_map(|o| match o {
+            Observation::End { end, .. } => Some(end),
+            _ => None,
+        })
+    }
+
+    pub fn attachment_json(&self, name: &str) -> Option<serde_json::Value> {
+        self.attachments
+            .get(name)
+            .and_then(|b| serde_json::from_slice(b).ok())
+    }
+
+    /// The attachment `name` read as a `T`, if the recording has it.
+    pub fn attachment<T: DeserializeOwned>(&self, name: &str) -> anyhow::Result<Option<T>> {
+        self.attachments
+            .get(name)
+            .map(|bytes| {
+                serde_json::from_slice(bytes)
+                    .with_context(|| format!("the recording's attachment {name}"))
+            })
+            .transpose()
+    }
+
+    pub fn faults(&self) -> anyhow::Result<Vec<FaultSpec>> {
+        match self.attachment("faults.json")? {
+            Some(faults) => Ok(faults),
+            None => bail!("the recording has no faults.json attachment"),
+        }
+    }
+}

@@ -1,0 +1,458 @@
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use caging_runtime::{AgentStatus, Control, Estimate, MAX_ROBOTS, Pose2, Twist2, WorldState};
+use serde_json::Value;
+
+use super::{Recorder, Recording};
+use crate::observation::{Look, Observation, RunEnd};
+use crate::report::{Outcome, ProcessEntry, RunMode};
+
+/// A folder of this test's own, removed when the test ends.
+struct TempDir(PathBuf);
+
+impl TempDir {
+    fn new(test: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("caging-rec-{test}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        Self(dir)
+    }
+
+    fn file(&self) -> PathBuf {
+        self.0.join("run.mcap")
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// Values whose shortest decimal form has 17 digits: the hard case for a float parser.
+struct Awkward(u64);
+
+impl Awkward {
+    fn next(&mut self) -> f64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        (self.0 as f64 / u64::MAX as f64) * 10.0 - 5.0
+    }
+
+    fn pose(&mut self) -> Pose2 {
+        Pose2::new(self.next(), self.next(), self.next())
+    }
+}
+
+fn end(wall_time_s: f64) -> RunEnd {
+    RunEnd {
+        outcome: Outcome::GoalReached,
+        reason: "test".into(),
+        run_id: "unit".into(),
+        mode: RunMode::Realtime,
+        wall_time_s,
+        processes: vec![ProcessEntry {
+            name: "world-sim".into(),
+            pid: 42,
+            exit: "exit status: 0".into(),
+        }],
+        leftover_shm: Vec::new(),
+    }
+}
+
+const ROBOTS: usize = 3;
+const MONITOR_EVERY: u64 = 10;
+
+/// One look of a realtime run at `now_ns`: its begin, a fault at the first one, a world state,
+/// one estimate, status and control per robot, its end.
+fn one_look(now_ns: u64, tick: u64, values: &mut Awkward) -> Vec<Observation> {
+    let mut observations = vec![Observation::Look {
+        now_ns,
+        look: Look::Begin { now_ns },
+    }];
+    if tick == 0 {
+        observations.push(Observation::Look {
+            now_ns,
+            look: Look::FaultInjected {
+                fault: 0,
+                target: "robot-1".into(),
+                running: vec![true, false, true],
+            },
+        });
+    }
+    let mut w = WorldState::ZERO;
+    w.tick = tick;
+    w.sim_time_ns = tick * 1_000_000;
+    w.truth_stamp_ns = now_ns - 500;
+    w.object_pose = values.pose();
+    w.object_twist = Twist2 {
+        vx: values.next(),
+        vy: values.next(),
+        omega: values.next(),
+    };
+    w.robot_count = ROBOTS as u32;
+    for r in &mut w.robots[..ROBOTS] {
+        r.pose = values.pose();
+        r.twist.omega = values.next();
+        r.alive = 1;
+        r.present = 1;
+    }
+    observations.push(Observation::World(Box::new(w)));
+    for i in 0..ROBOTS {
+        let mut e = Estimate::ZERO;
+        e.robot_id = i as u32;
+        e.robot_count = ROBOTS as u32;
+        e.sequence = tick;
+        e.publish_stamp_ns = now_ns - 300;
+        e.own_pose = values.pose();
+        e.object_pose = values.pose();
+        e.object_theta_bound = values.next().abs();
+        e.teammates[..ROBOTS].fill_with(|| values.pose());
+        e.teammate_valid[..ROBOTS].fill(1);
+        observations.push(Observation::Estimate(Box::new(e)));
+        let mut s = AgentStatus::ZERO;
+        s.robot_id = i as u32;
+        s.sequence = tick;
+        s.stamp_ns = now_ns - 200;
+        s.mode = 2;
+        s.margin_left = values.next();
+        s.margin_right = values.next();
+        s.winding_margin = values.next();
+        s.loop_stats.compute_ns_max = 12_345;
+        s.alive_view[..ROBOTS].fill(1);
+        observations.push(Observation::Status(s));
+        let mut c = Control::ZERO;
+        c.robot_id = i as u32;
+        c.sequence = tick;
+        c.publish_stamp_ns = now_ns - 100;
+        c.command = Twist2 {
+            vx: values.next(),
+            vy: values.next(),
+            omega: values.next(),
+        };
+        observations.push(Observation::Control(c));
+    }
+    observations.push(Observation::Look {
+        now_ns,
+        look: Look::End {
+            running: vec![true, false, true],
+        },
+    });
+    observations
+}
+
+/// A realtime-like run: stamps on a monotonic clock far from 0, the epoch its start.
+fn record(path: &Path, looks: u64, values: &mut Awkward) -> Vec<Observation> {
+    let epoch_ns = 7_000_000_000_123;
+    let recorder =
+        Recorder::create(path, ROBOTS, epoch_ns, MONITOR_EVERY, BTreeMap::new()).unwrap();
+    let mut observations = Vec::new();
+    for tick in 0..looks {
+        let now_ns = epoch_ns + 1_000 + tick * 1_000_003;
+        observations.extend(one_look(now_ns, tick, values));
+    }
+    observations.push(Observation::End {
+        now_ns: epoch_ns + looks * 1_000_003 + 77,
+        end: end(values.next().abs()),
+    });
+    for observation in &observations {
+        recorder.observe(observation).unwrap();
+    }
+    recorder
+        .attach("faults.json", "application/json", b"[]")
+        .unwrap();
+    recorder.finish().unwrap();
+    observations
+}
+
+#[test]
+fn every_observation_reads_back_as_it_was_observed_in_the_same_order() {
+    let dir = TempDir::new("order");
+    let written = record(&dir.file(), 25, &mut Awkward(0x1234_5678_9ABC_DEF1));
+    let recording = Recording::read(&dir.file()).unwrap();
+    assert_eq!(recording.observations.len(), written.len());
+    for (k, (read, written)) in recording.observations.iter().zip(&written).enumerate() {
+        assert_eq!(read, written, "observation {k}");
+    }
+    assert_eq!(recording.end(), Some(&end_of(&written)));
+    assert_eq!(recording.faults().unwrap(), Vec::new());
+}
+
+fn end_of(observations: &[Observation]) -> RunEnd {
+    match observations.last() {
+        Some(Observation::End { end, .. }) => end.clone(),
+        _ => panic!("no end"),
+    }
+}
+
+/// `caging report` is only honest if every recorded number reads back bit for bit: a
+/// one-ulp change can move a distance across a threshold and change the report.
+#[test]
+fn recorded_numbers_read_back_bit_for_bit() {
+    let dir = TempDir::new("bits");
+    let written = record(&dir.file(), 200, &mut Awkward(0x9E37_79B9_7F4A_7C15));
+    let recording = Recording::read(&dir.file()).unwrap();
+    let bits = |p: &Pose2| [p.x.to_bits(), p.y.to_bits(), p.theta.to_bits()];
+    let mut compared = 0;
+    for (read, written) in recording.observations.iter().zip(&written) {
+        match (read, written) {
+            (Observation::World(a), Observation::World(b)) => {
+                assert_eq!(bits(&a.object_pose), bits(&b.object_pose));
+                for (a, b) in a.robots.iter().zip(&b.robots) {
+                    assert_eq!(bits(&a.pose), bits(&b.pose), "tick {}", b.pose.x);
+                    assert_eq!(a.twist.omega.to_bits(), b.twist.omega.to_bits());
+                }
+                compared += 1;
+            }
+            (Observation::Estimate(a), Observation::Estimate(b)) => {
+                for (a, b) in a.teammates.iter().zip(&b.teammates) {
+                    assert_eq!(bits(a), bits(b));
+                }
+                assert_eq!(
+                    a.object_theta_bound.to_bits(),
+                    b.object_theta_bound.to_bits()
+                );
+                compared += 1;
+            }
+            (Observation::Status(a), Observation::Status(b)) => {
+                assert_eq!(a.margin_left.to_bits(), b.margin_left.to_bits());
+                assert_eq!(a.margin_right.to_bits(), b.margin_right.to_bits());
+                assert_eq!(a.winding_margin.to_bits(), b.winding_margin.to_bits());
+                compared += 1;
+            }
+            (Observation::Control(a), Observation::Control(b)) => {
+                assert_eq!(a.command.vx.to_bits(), b.command.vx.to_bits());
+                assert_eq!(a.command.omega.to_bits(), b.command.omega.to_bits());
+                compared += 1;
+            }
+            (Observation::End { end: a, .. }, Observation::End { end: b, .. }) => {
+                assert_eq!(a.wall_time_s.to_bits(), b.wall_time_s.to_bits());
+                compared += 1;
+            }
+            (Observation::Look { .. }, Observation::Look { .. }) => {}
+            (read, written) => panic!("read {read:?} where {written:?} was written"),
+        }
+    }
+    assert_eq!(compared, 200 * (1 + 3 * ROBOTS) + 1);
+}
+
+#[test]
+fn the_foxglove_poses_are_written_on_the_monitored_ticks() {
+    let dir = TempDir::new("foxglove");
+    record(&dir.file(), 35, &mut Awkward(5));
+    let recording = Recording::read(&dir.file()).unwrap();
+    let ticks_monitored = 35u64.div_ceil(MONITOR_EVERY);
+    for (topic, schema) in [
+        ("/object_pose", "foxglove.PoseInFrame"),
+        ("/robot_poses", "foxglove.PosesInFrame"),
+    ] {
+        assert_eq!(
+            recording.channels[topic].messages, ticks_monitored,
+            "{topic}"
+        );
+        assert_eq!(recording.channels[topic].schema_name, schema);
+    }
+    let bytes = std::fs::read(dir.file()).unwrap();
+    let message = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(Result::unwrap)
+        .find(|m| m.channel.topic == "/robot_poses")
+        .unwrap();
+    let poses: Value = serde_json::from_slice(&message.data).unwrap();
+    assert_eq!(poses["frame_id"], "world");
+    assert_eq!(poses["poses"].as_array().unwrap().len(), ROBOTS);
+    assert_eq!(poses["poses"][0]["position"]["z"], 0.0);
+}
+
+#[test]
+fn a_recording_finished_without_its_end_is_closed_readable_and_the_finish_fails() {
+    let dir = TempDir::new("no-end");
+    let recorder =
+        Recorder::create(&dir.file(), ROBOTS, 0, MONITOR_EVERY, BTreeMap::new()).unwrap();
+    for observation in one_look(1_000_000, 0, &mut Awkward(9)) {
+        recorder.observe(&observation).unwrap();
+    }
+    let error = recorder.finish().unwrap_err().to_string();
+    assert!(error.contains("without its end"), "{error}");
+    let recording = Recording::read(&dir.file()).unwrap();
+    assert!(recording.end().is_none());
+    assert_eq!(recording.observations.len(), 2 + 1 + 3 * ROBOTS + 1);
+}
+
+/// What in `value` breaks `schema` (the JSON Schema subset schemars writes: `$ref` into
+/// `$defs`, `type`, `properties`, `required`, `items`, `maxItems`, `minimum`, `maximum`,
+/// `const`, `enum`, `oneOf`, `anyOf`). Stricter than JSON Schema in one point: an object may
+/// hold no property its schema does not list, so a field missing from the schema shows up.
+fn violations(root: &Value, schema: &Value, value: &Value, at: &str, out: &mut Vec<String>) {
+    if schema == &Value::Bool(true) {
+        return;
+    }
+    let Some(schema) = schema.as_object() else {
+        out.push(format!("{at}: schema {schema} is not an object"));
+        return;
+    };
+    if let Some(reference) = schema.get("$ref").and_then(Value::as_str) {
+        let name = reference.strip_prefix("#/$defs/").unwrap_or(reference);
+        match root.get("$defs").and_then(|d| d.get(name)) {
+            Some(target) => violations(root, target, value, at, out),
+            None => out.push(format!("{at}: unresolved {reference}")),
+        }
+    }
+    if let Some(types) = schema.get("type") {
+        let names: Vec<&str> = match types {
+            Value::Array(list) => list.iter().filter_map(Value::as_str).collect(),
+            other => other.as_str().into_iter().collect(),
+        };
+        let fits = names.iter().any(|name| match *name {
+            "integer" => value.is_i64() || value.is_u64(),
+            "number" => value.is_number(),
+            "string" => value.is_string(),
+            "boolean" => value.is_boolean(),
+            "array" => value.is_array(),
+            "object" => value.is_object(),
+            "null" => value.is_null(),
+            _ => false,
+        });
+        if !fits {
+            out.push(format!("{at}: {value} is not of type {types}"));
+        }
+    }
+    if let Some(constant) = schema.get("const")
+        && constant != value
+    {
+        out.push(format!("{at}: {value} is not {constant}"));
+    }
+    if let Some(options) = schema.get("enum").and_then(Value::as_array)
+        && !options.contains(value)
+    {
+        out.push(format!("{at}: {value} is not one of {options:?}"));
+    }
+    if let (Some(min), Some(v)) = (
+        schema.get("minimum").and_then(Value::as_f64),
+        value.as_f64(),
+    ) && v < min
+    {
+        out.push(format!("{at}: {v} < minimum {min}"));
+    }
+    if let (Some(max), Some(v)) = (
+        schema.get("maximum").and_then(Value::as_f64),
+        value.as_f64(),
+    ) && v > max
+    {
+        out.push(format!("{at}: {v} > maximum {max}"));
+    }
+    if let Some(array) = value.as_array() {
+        if let Some(max) = schema.get("maxItems").and_then(Value::as_u64)
+            && array.len() as u64 > max
+        {
+            out.push(format!("{at}: {} items, at most {max}", array.len()));
+        }
+        if let Some(items) = schema.get("items") {
+            for (i, item) in array.iter().enumerate() {
+                violations(root, items, item, &format!("{at}[{i}]"), out);
+            }
+        }
+    }
+    if let Some(object) = value.as_object() {
+        if let Some(properties) = schema.get("properties").and_then(Value::as_object) {
+            for (key, item) in object {
+                match properties.get(key) {
+                    Some(property) => violations(root, property, item, &format!("{at}.{key}"), out),
+                    None => out.push(format!("{at}.{key}: not in the schema")),
+                }
+            }
+        }
+        for key in schema
+            .get("required")
+            .and_then(Value::as_array)
+            .into_iter()
+            .flatten()
+        {
+            if let Some(key) = key.as_str()
+                && !object.contains_key(key)
+            {
+                out.push(format!("{at}.{key}: required, missing"));
+            }
+        }
+    }
+    for (keyword, exactly_one) in [("oneOf", true), ("anyOf", false)] {
+        if let Some(branches) = schema.get(keyword).and_then(Value::as_array) {
+            let fitting = branches
+                .iter()
+                .filter(|branch| {
+                    let mut found = Vec::new();
+                    violations(root, branch, value, at, &mut found);
+                    found.is_empty()
+                })
+                .count();
+            if fitting == 0 || (exactly_one && fitting > 1) {
+                out.push(format!(
+                    "{at}: {value} fits {fitting} branches of {keyword}"
+                ));
+            }
+        }
+    }
+}
+
+fn schema_violations(schema: &Value, value: &Value) -> Vec<String> {
+    let mut out = Vec::new();
+    violations(schema, schema, value, "", &mut out);
+    out
+}
+
+#[test]
+fn every_recorded_message_validates_against_its_channels_schema() {
+    let dir = TempDir::new("schemas");
+    record(&dir.file(), 12, &mut Awkward(77));
+    let bytes = std::fs::read(dir.file()).unwrap();
+    let mut checked: BTreeMap<String, u64> = BTreeMap::new();
+    for message in mcap::MessageStream::new(&bytes).unwrap() {
+        let message = message.unwrap();
+        let topic = &message.channel.topic;
+        let schema = message
+            .channel
+            .schema
+            .as_ref()
+            .expect("every channel has a schema");
+        assert_eq!(schema.encoding, "jsonschema", "{topic}");
+        let schema: Value = serde_json::from_slice(&schema.data).unwrap();
+        let value: Value = serde_json::from_slice(&message.data).unwrap();
+        let found = schema_violations(&schema, &value);
+        assert!(found.is_empty(), "{topic}: {value}\n{}", found.join("\n"));
+        *checked.entry(topic.clone()).or_default() += 1;
+    }
+    // Every kind of channel was checked (three robots: three of each per-robot channel).
+    assert_eq!(checked.len(), 5 + 3 * ROBOTS, "{checked:?}");
+}
+
+#[test]
+fn the_world_state_schema_catches_a_message_that_breaks_it() {
+    let schema = serde_json::to_value(schemars::schema_for!(WorldState)).unwrap();
+    let mut w = WorldState::ZERO;
+    w.robot_count = 2;
+    w.robots[1].alive = 1;
+    let good = serde_json::to_value(w).unwrap();
+    assert_eq!(schema_violations(&schema, &good), Vec::<String>::new());
+    let robots = &schema["properties"]["robots"];
+    assert_eq!(robots["maxItems"], MAX_ROBOTS);
+
+    let mut too_many = good.clone();
+    too_many["robots"] = Value::Array(vec![good["robots"][0].clone(); MAX_ROBOTS + 1]);
+    let mut wrong_type = good.clone();
+    wrong_type["robots"][1]["alive"] = "yes".into();
+    let mut missing = good.clone();
+    missing.as_object_mut().unwrap().remove("tick");
+    let mut unknown = good;
+    unknown["robots"][0]["colour"] = "red".into();
+    for (broken, expected) in [
+        (too_many, "at most 64"),
+        (wrong_type, ".robots[1].alive"),
+        (missing, ".tick: required"),
+        (unknown, ".robots[0].colour: not in the schema"),
+    ] {
+        let found = schema_violations(&schema, &broken).join("\n");
+        assert!(found.contains(expected), "{expected:?} not in:\n{found}");
+    }
+}
