@@ -6,8 +6,18 @@ mod common;
 use std::path::Path;
 use std::time::Duration;
 
-use caging::recording::{Recorded, Recording, control_topic, estimate_topic, status_topic};
+use caging::observation::Observation;
+use caging::recording::{Recording, control_topic, estimate_topic, status_topic};
+use caging::report::{Outcome, Report};
+use caging_runtime::stats::WorldSimStats;
 use common::*;
+
+fn typed_report(out: &Path) -> Report {
+    let path = out.join("report.json");
+    let text = std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    serde_json::from_str(&text).expect("report.json is a Report")
+}
 
 fn json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
@@ -94,16 +104,16 @@ fn a_lockstep_recording_holds_every_tick_and_rebuilds_the_report() {
         ],
         Duration::from_secs(180),
     );
-    let report = read_report(&out);
+    assert_clean(&read_report(&out));
+    let report = typed_report(&out);
     assert_eq!(
-        report["outcome"],
-        "goal_reached",
+        report.outcome,
+        Outcome::GoalReached,
         "{}",
         String::from_utf8_lossy(&output.stderr)
     );
-    assert_clean(&report);
     let recording = Recording::read(&out.join("run.mcap")).expect("run.mcap readable");
-    let n = report["agents"].as_array().unwrap().len();
+    let n = report.agents.len();
 
     let mut topics = vec![
         "/world_state".to_string(),
@@ -132,25 +142,29 @@ fn a_lockstep_recording_holds_every_tick_and_rebuilds_the_report() {
 
     // Lockstep loses nothing: every world tick from 0 up to the last one the launcher saw.
     let ticks: Vec<u64> = recording
-        .messages
+        .observations
         .iter()
-        .filter_map(|m| match m {
-            Recorded::World(w) => Some(w.tick),
+        .filter_map(|o| match o {
+            Observation::World(w) => Some(w.tick),
             _ => None,
         })
         .collect();
     let last = *ticks.last().unwrap();
     assert_eq!(ticks, (0..=last).collect::<Vec<_>>(), "world ticks missing");
-    let world_ticks = report["world_sim"]["ticks"].as_u64().unwrap();
-    let every = report["closure"]["monitor_every_ticks"].as_u64().unwrap();
+    let world_sim: WorldSimStats = recording
+        .attachment("world-sim.json")
+        .unwrap()
+        .expect("world-sim.json attached");
+    let world_ticks = world_sim.ticks;
+    let every = report.closure.monitor_every_ticks;
     assert!(
         last <= world_ticks && world_ticks <= last + every,
         "recorded up to tick {last}, world-sim stepped {world_ticks}"
     );
     // One control and one status per agent cycle (the last cycle or two after the launcher's
     // final look go unrecorded).
-    for (i, agent) in report["agents"].as_array().unwrap().iter().enumerate() {
-        let cycles = agent["cycles"].as_u64().unwrap();
+    for (i, agent) in report.agents.iter().enumerate() {
+        let cycles = agent.cycles;
         for topic in [control_topic(i), status_topic(i)] {
             let recorded = recording.channels[&topic].messages;
             assert!(
@@ -180,10 +194,10 @@ fn a_realtime_recording_rebuilds_the_report_from_the_run_folder() {
         ],
         Duration::from_secs(240),
     );
-    let report = read_report(&out);
-    assert_clean(&report);
+    assert_clean(&read_report(&out));
+    let report = typed_report(&out);
     assert!(
-        report["faults"][0]["detected_after_ms"].as_f64().is_some(),
+        report.faults[0].detected_after_ms.is_some(),
         "{}",
         String::from_utf8_lossy(&output.stderr)
     );

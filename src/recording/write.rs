@@ -16,6 +16,12 @@ use super::{
 };
 use crate::observation::{Look, Observation, RunEnd};
 
+/// zstd level 5 rather than its default 3: the derived messages carry `robot_count` and
+/// fuller schemas than the hand-written ones did (at level 3 the default run's file grew by
+/// 0.2 %); level 5 makes it 4 % smaller than before, for about a tenth more compression time
+/// on the writer thread.
+const ZSTD_LEVEL: u32 = 5;
+
 struct ChannelIds {
     world: u16,
     estimates: Vec<u16>,
@@ -56,6 +62,7 @@ impl McapWriter {
             .with_context(|| format!("cannot create the recording {}", path.display()))?;
         let options = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
+            .compression_level(ZSTD_LEVEL)
             .profile("caging");
         let mut writer = options.create(BufWriter::new(file))?;
         fn schema<T: JsonSchema>(
