@@ -18,8 +18,8 @@ use crate::observation::{Look, Observation, RunEnd};
 
 /// zstd level 5 rather than its default 3: the derived messages carry `robot_count` and
 /// fuller schemas than the hand-written ones did (at level 3 the default run's file grew by
-/// 0.2 %); level 5 makes it 4 % smaller than before, for about a tenth more compression time
-/// on the writer thread.
+/// 0.2 %); level 5 makes it 4 % smaller than before, for a little more compression time on
+/// the writer thread (a lockstep default run: 1.10 s of CPU instead of 1.02 s, all processes).
 const ZSTD_LEVEL: u32 = 5;
 
 struct ChannelIds {
@@ -304,8 +304,8 @@ impl Recorder {
         }
     }
 
-    // Until the launcher's look hands its observations over whole (the next step of
-    // docs/architecture.md, section 7), these build them from the pieces it has.
+    // The launcher's look still hands over the pieces of its observations: these build them.
+    // Remove them once src/run.rs calls `observe` with the observation it gives the monitor.
 
     fn send_observation(&self, observation: Observation) -> anyhow::Result<()> {
         self.send(Entry::Observation(Box::new(observation)))
