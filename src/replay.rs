@@ -10,9 +10,8 @@ use caging_runtime::{ResolvedScenario, Scenario};
 use serde::de::DeserializeOwned;
 
 use crate::monitor::Monitor;
-use crate::observation::{Look, Observation};
 use crate::outputs::write_outputs;
-use crate::recording::{Recorded, Recording};
+use crate::recording::Recording;
 use crate::report::Report;
 
 /// Why `caging report` could not rebuild a run.
@@ -47,17 +46,13 @@ pub fn report_from_recording(recording_path: &Path, out: &Path) -> Result<Report
     let recording = Recording::read(recording_path).map_err(unreadable)?;
     let resolved = recorded_scenario(&recording).map_err(unreadable)?;
     let faults = recording.faults().map_err(unreadable)?;
-    let observations = observations(&recording);
-    let end = observations
-        .iter()
-        .find_map(|o| match o {
-            Observation::End { end, .. } => Some(end.clone()),
-            _ => None,
-        })
+    let end = recording
+        .end()
+        .cloned()
         .context("the run's end was not recorded (the launcher was killed?)")
         .map_err(unreadable)?;
     let mut monitor = Monitor::new(&resolved, &faults, end.mode);
-    for observation in &observations {
+    for observation in &recording.observations {
         monitor.observe(observation);
     }
     let n = resolved.robot_count();
@@ -87,37 +82,9 @@ fn recorded_scenario(recording: &Recording) -> anyhow::Result<ResolvedScenario> 
 
 /// A stats file attached to the recording, if it is there and reads as `T`.
 fn attachment<T: DeserializeOwned>(recording: &Recording, name: &str) -> Option<T> {
-    let bytes = recording.attachments.get(name)?;
-    serde_json::from_slice(bytes)
-        .inspect_err(|e| tracing::warn!("the recording's {name} is unreadable: {e}"))
-        .ok()
-}
-
-/// The recording's messages as the observations the launcher made. (Until the recorder reads
-/// back `Observation`s itself: a look's parts carry the time of the look's beginning, which is
-/// the time they were recorded at.)
-fn observations(recording: &Recording) -> Vec<Observation> {
-    let mut now_ns = 0;
     recording
-        .messages
-        .iter()
-        .map(|message| match message {
-            Recorded::Look(look) => {
-                if let Look::Begin { now_ns: begin } = look {
-                    now_ns = *begin;
-                }
-                Observation::Look {
-                    now_ns,
-                    look: look.clone(),
-                }
-            }
-            Recorded::World(w) => Observation::World(w.clone()),
-            Recorded::Status(s) => Observation::Status(*s),
-            Recorded::Control(c) => Observation::Control(*c),
-            Recorded::End(end) => Observation::End {
-                now_ns,
-                end: end.clone(),
-            },
-        })
-        .collect()
+        .attachment(name)
+        .inspect_err(|e| tracing::warn!("the recording's {name} is unreadable: {e:#}"))
+        .ok()
+        .flatten()
 }

@@ -21,6 +21,7 @@ use crate::faults::FaultKind;
     clap::ValueEnum,
     serde::Serialize,
     serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[serde(rename_all = "lowercase")]
 pub enum RunMode {
@@ -32,7 +33,7 @@ pub enum RunMode {
 }
 
 /// How a run ended (the rules are in `crate::outcome`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Outcome {
     GoalReached,
@@ -117,7 +118,7 @@ pub struct FaultRecord {
     pub object_moved_before_recaged_m: Option<f64>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct ProcessEntry {
     pub name: String,
     pub pid: i32,

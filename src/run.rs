@@ -303,7 +303,9 @@ impl<'a> Live<'a> {
     /// Hands one observation to the monitor and the recorder.
     fn observe(&mut self, observation: &Observation) -> anyhow::Result<()> {
         self.monitor.observe(observation);
-        record(&self.recorder, &self.monitor, observation).context("writing the recording")
+        self.recorder
+            .observe(observation)
+            .context("writing the recording")
     }
 
     /// Injects the faults due by now.
@@ -451,29 +453,18 @@ impl<'a> Live<'a> {
             )?;
         }
         attach_file(&self.recorder, &world_sim_stats_path(out), "world-sim.json")?;
-        self.monitor.observe(&Observation::End {
+        let end_observation = Observation::End {
             now_ns: self.now_ns,
             end: end.clone(),
-        });
-        self.recorder.finish(self.now_ns, &end)?;
+        };
+        self.monitor.observe(&end_observation);
+        self.recorder.observe(&end_observation)?;
+        self.recorder.finish()?;
         let report = self
             .monitor
             .report(&options.resolved, &end, &agents, world_sim)?;
         write_outputs(out, &options.resolved, &report, self.monitor.trace())?;
         Ok(report)
-    }
-}
-
-/// Hands an observation to the recorder. (The recorder's own `observe` will replace this.)
-fn record(recorder: &Recorder, monitor: &Monitor, observation: &Observation) -> anyhow::Result<()> {
-    match observation {
-        Observation::Look { now_ns, look } => recorder.look(*now_ns, look),
-        Observation::World(w) => recorder.world(w, monitor.monitors(w.tick)),
-        Observation::Estimate(e) => recorder.estimate(e),
-        Observation::Status(s) => recorder.status(s),
-        Observation::Control(c) => recorder.control(c),
-        // Recorded by `Recorder::finish`.
-        Observation::End { .. } => Ok(()),
     }
 }
 
@@ -488,7 +479,13 @@ fn open_recorder(options: &RunOptions, run_id: &str, start_ns: u64) -> anyhow::R
         format!("{:?}", options.mode).to_lowercase(),
     );
     let path = options.out.join("run.mcap");
-    let recorder = Recorder::create(&path, options.resolved.robot_count(), start_ns, metadata)?;
+    let recorder = Recorder::create(
+        &path,
+        options.resolved.robot_count(),
+        start_ns,
+        monitor_every(&options.resolved),
+        metadata,
+    )?;
     recorder.attach(
         "scenario.toml",
         "application/toml",
