@@ -3,7 +3,8 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use crate::process::{Exit, run};
+use crate::process::run;
+use caging_runtime::driver::Exit;
 use caging_runtime::{RunNamespace, Scenario, shutdown};
 
 /// One robot agent of a caging run (normally started by `caging run`).
@@ -70,7 +71,7 @@ pub fn main(args: Cli) -> ExitCode {
         args.stats_out,
         args.lockstep,
     ) {
-        Ok(Exit::Terminated) => ExitCode::SUCCESS,
+        Ok(Exit::Terminated | Exit::Finished) => ExitCode::SUCCESS,
         Ok(Exit::OverrunAbort) => {
             eprintln!(
                 "robot-agent {}: overrun policy `abort` ended the loop",

@@ -1,7 +1,9 @@
 //! One robot's decision making: newest estimate → ring neighbours → closure test →
-//! switched controller → Control and AgentStatus. [`Agent::cycle`] is the whole per-cycle
-//! logic, free of I/O and allocation, so tests drive it one cycle at a time; [`process`] wraps
-//! it in ports, threads and the real-time loop.
+//! switched controller → Control and AgentStatus. [`Agent`] is the process's task
+//! (docs/architecture.md, section 3): its [`Task::process`] takes in one cycle's
+//! [`AgentInputs`] and runs [`Agent::cycle`], free of I/O and allocation, so tests drive it one
+//! cycle at a time on any clock; [`process`] wires it to its ports and runs it on the realtime
+//! or the lockstep driver.
 
 pub mod cli;
 
@@ -13,8 +15,8 @@ use caging_core::{
 };
 use caging_runtime::scenario::{Footprint, Kinematics as ScenarioKinematics};
 use caging_runtime::{
-    AgentStatus, Control, DriveKind, Estimate, LoopStats, MAX_ROBOTS, OverrunAction,
-    ResolvedScenario,
+    AgentStatus, Control, CycleContext, DriveKind, Estimate, LoopStats, MAX_ROBOTS, OverrunAction,
+    ResolvedScenario, Task,
 };
 use glam::DVec2;
 
@@ -44,7 +46,7 @@ struct Teammate {
     last_status_ns: u64,
     seen: bool,
     closure_claimed: bool,
-    /// Its iceoryx2 node was seen dead (from the scanner thread).
+    /// Its iceoryx2 node was seen dead, or world-sim counted it lost.
     dead: bool,
     last_pose: Pose,
     pose_seen_ns: u64,
@@ -56,6 +58,86 @@ pub struct CycleOutput {
     pub control: Control,
     pub status: AgentStatus,
     pub mode: Mode,
+}
+
+impl CycleOutput {
+    /// Before the first cycle.
+    pub const NONE: Self = Self {
+        control: Control::ZERO,
+        status: AgentStatus::ZERO,
+        mode: Mode::Approach,
+    };
+}
+
+/// What the agent's ports took in since the last cycle.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AgentInputs {
+    /// The newest valid estimate for this robot, if one arrived.
+    pub estimate: Option<Estimate>,
+    /// Per teammate, the newest status that arrived (by stamp).
+    pub statuses: [Option<AgentStatus>; MAX_ROBOTS],
+    /// An estimate was rejected by validation since the last cycle.
+    pub rejected_estimate: bool,
+    /// Samples rejected on receipt so far (estimates and statuses), for the status sample.
+    pub rejected_samples: u64,
+}
+
+impl Default for AgentInputs {
+    fn default() -> Self {
+        Self {
+            estimate: None,
+            statuses: [None; MAX_ROBOTS],
+            rejected_estimate: false,
+            rejected_samples: 0,
+        }
+    }
+}
+
+impl AgentInputs {
+    /// Forgets the last cycle's samples (the rejection total stays).
+    pub fn clear(&mut self) {
+        self.estimate = None;
+        self.statuses = [None; MAX_ROBOTS];
+        self.rejected_estimate = false;
+    }
+
+    /// Keeps `status` if it is its robot's newest so far: what [`Agent::on_status`] would
+    /// keep had it been given every one in order.
+    pub fn take_status(&mut self, status: &AgentStatus) {
+        if let Some(slot) = self.statuses.get_mut(status.robot_id as usize)
+            && slot.is_none_or(|kept| status.stamp_ns >= kept.stamp_ns)
+        {
+            *slot = Some(*status);
+        }
+    }
+}
+
+impl Task for Agent {
+    type Input = AgentInputs;
+    type Output = CycleOutput;
+
+    /// Takes in the estimate, the teammates' statuses and who is lost, then runs
+    /// [`Agent::cycle`] at the cycle's time.
+    fn process(&mut self, cx: &CycleContext, input: &AgentInputs, output: &mut CycleOutput) {
+        if let Some(estimate) = &input.estimate {
+            self.on_estimate(estimate, cx.now_ns);
+        }
+        for status in input.statuses.iter().flatten() {
+            self.on_status(status);
+        }
+        for k in (0..self.robot_count).filter(|&k| cx.is_lost(k)) {
+            self.on_teammate_dead(k);
+        }
+        let mut loop_stats = cx.loop_stats;
+        loop_stats.rejected_samples = input.rejected_samples;
+        *output = self.cycle(
+            cx.now_ns,
+            cx.wake_late_ns,
+            cx.overrun,
+            input.rejected_estimate,
+            loop_stats,
+        );
+    }
 }
 
 pub struct Agent {
@@ -88,10 +170,10 @@ pub struct Agent {
 
 /// Lost bodies are released after this long even if the team never re-closed (re-closing
 /// with fewer robots is not always geometrically possible).
-const LOST_TIMEOUT_NS: u64 = 20_000_000_000;
+pub const LOST_TIMEOUT_NS: u64 = 20_000_000_000;
 /// Lost bodies are held at least this long: several heartbeat bounds, so that every
 /// teammate's closure claim was made after it, too, had noticed the loss.
-const LOST_MIN_HOLD_NS: u64 = 300_000_000;
+pub const LOST_MIN_HOLD_NS: u64 = 300_000_000;
 
 /// The robot shape the closure test uses for the scenario's footprint.
 pub fn robot_shape(resolved: &ResolvedScenario) -> RobotShape {
@@ -161,6 +243,11 @@ impl Agent {
         self.gaps_noticed
     }
 
+    /// Does the agent still hold teammate `k`'s body in the cage as a lost (static) member?
+    pub fn holds_lost_body(&self, k: usize) -> bool {
+        self.lost.get(k).copied().unwrap_or(false)
+    }
+
     /// A new valid estimate for this robot arrived.
     pub fn on_estimate(&mut self, estimate: &Estimate, now_ns: u64) {
         if estimate.robot_id as usize != self.robot {
@@ -191,7 +278,8 @@ impl Agent {
         }
     }
 
-    /// The scanner thread saw teammate `k`'s node dead (or gone after being alive).
+    /// Teammate `k` is dead: the dead-node scan saw its node dead (or gone after being
+    /// alive), or, in lockstep, world-sim counted it lost.
     pub fn on_teammate_dead(&mut self, k: usize) {
         if k < self.robot_count && k != self.robot {
             self.teammates[k].dead = true;

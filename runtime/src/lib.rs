@@ -1,8 +1,10 @@
 //! The runtime every caging process uses: the fixed-layout samples, the run's iceoryx2
 //! namespace and typed ports with validation on receipt, liveliness and cleanup, the scenario
-//! model, and the hard real-time loop.
+//! model, the hard real-time loop, and the task abstraction with its two drivers (realtime
+//! and lockstep) and the dead-node scanner.
 
 pub mod clock;
+pub mod driver;
 pub mod liveliness;
 pub mod lockstep;
 pub mod logging;
@@ -13,11 +15,18 @@ pub mod samples;
 pub mod scenario;
 pub mod shutdown;
 pub mod stats;
+pub mod task;
 pub mod validate;
+pub mod watch;
 
+pub use driver::{Driver, Exit, LoopConfig, RunEnd};
 pub use namespace::{RunNamespace, Stage, Topic};
-pub use ports::{IpcNode, PortError, Publisher, Subscriber, create_node};
+pub use ports::{
+    IpcNode, NodeCreateError, OpenError, PublishError, Publisher, ReceiveError, Subscriber,
+    create_node,
+};
 pub use rt_loop::{OverrunAction, OverrunPolicy, RtConfig, RtLoop};
 pub use samples::*;
 pub use scenario::{ResolvedScenario, Scenario, ScenarioError};
+pub use task::{CycleContext, Task, TaskPorts, Wired};
 pub use validate::{Limits, Rejection, Validate};

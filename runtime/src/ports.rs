@@ -13,29 +13,102 @@ use crate::validate::{Limits, Rejection, Validate};
 
 pub type IpcNode = Node<ipc::Service>;
 
-/// Errors opening or using a port. Each names the service or node concerned.
+/// Creating this process's iceoryx2 node failed.
 #[derive(Debug, thiserror::Error)]
-pub enum PortError {
+pub enum NodeCreateError {
+    /// iceoryx2 refused the node name (too long or with characters it does not allow).
+    #[error("{name:?} is not a valid iceoryx2 node name")]
+    InvalidName {
+        name: String,
+        #[source]
+        source: iceoryx2::prelude::SemanticStringError,
+    },
+    /// iceoryx2 could not create the node (permissions, or the run's directory).
+    #[error("cannot create iceoryx2 node {name:?}")]
+    Create {
+        name: String,
+        #[source]
+        source: iceoryx2::node::NodeCreationFailure,
+    },
+}
+
+/// Opening a service, or creating a port on it, failed. Each variant names the service.
+#[derive(Debug, thiserror::Error)]
+pub enum OpenError {
+    /// The run's namespace could not derive the service's name.
     #[error(transparent)]
     Namespace(#[from] NamespaceError),
-    #[error("cannot create iceoryx2 node {name:?}: {reason}")]
-    Node { name: String, reason: String },
-    #[error("cannot open service {service:?}: {reason}")]
-    Service { service: String, reason: String },
-    #[error("cannot create a {port} on {service:?}: {reason}")]
-    Port {
-        port: &'static str,
+    /// The publish-subscribe service exists with other settings, or could not be created.
+    #[error("cannot open service {service:?}")]
+    Service {
         service: String,
-        reason: String,
+        #[source]
+        source: iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError,
     },
-    #[error("waiting on {service:?} failed: {reason}")]
-    Wait { service: String, reason: String },
-    #[error("send failed: {0}")]
-    Send(#[from] iceoryx2::port::SendError),
-    #[error("loan failed: {0}")]
-    Loan(#[from] iceoryx2::port::LoanError),
-    #[error("receive failed: {0}")]
-    Receive(#[from] iceoryx2::port::ReceiveError),
+    /// The event (wake-up) service exists with other settings, or could not be created.
+    #[error("cannot open event service {service:?}")]
+    Event {
+        service: String,
+        #[source]
+        source: iceoryx2::service::builder::event::EventOpenOrCreateError,
+    },
+    /// No more publishers allowed on the service, or out of shared memory.
+    #[error("cannot create a publisher on {service:?}")]
+    Publisher {
+        service: String,
+        #[source]
+        source: iceoryx2::port::publisher::PublisherCreateError,
+    },
+    /// No more subscribers allowed on the service, or a buffer larger than it allows.
+    #[error("cannot create a subscriber on {service:?}")]
+    Subscriber {
+        service: String,
+        #[source]
+        source: iceoryx2::port::subscriber::SubscriberCreateError,
+    },
+    /// No more listeners allowed on the event service.
+    #[error("cannot create a listener on {service:?}")]
+    Listener {
+        service: String,
+        #[source]
+        source: iceoryx2::port::listener::ListenerCreateError,
+    },
+    /// No more notifiers allowed on the event service.
+    #[error("cannot create a notifier on {service:?}")]
+    Notifier {
+        service: String,
+        #[source]
+        source: iceoryx2::port::notifier::NotifierCreateError,
+    },
+}
+
+/// Publishing one sample failed. The topic is kept (not its name) so the error costs no
+/// allocation on the loop; the name is built when the error is shown.
+#[derive(Debug, thiserror::Error)]
+pub enum PublishError {
+    /// No shared-memory sample could be loaned: every one is still held by subscribers.
+    #[error("cannot loan a sample on {}", .topic.service_name())]
+    Loan {
+        topic: Topic,
+        #[source]
+        source: iceoryx2::port::LoanError,
+    },
+    /// The loaned sample could not be delivered.
+    #[error("cannot send on {}", .topic.service_name())]
+    Send {
+        topic: Topic,
+        #[source]
+        source: iceoryx2::port::SendError,
+    },
+}
+
+/// Receiving from a subscriber failed (a broken connection to a publisher).
+#[derive(Debug, thiserror::Error)]
+#[error("cannot receive on {}", .topic.service_name())]
+pub struct ReceiveError {
+    pub topic: Topic,
+    #[source]
+    pub source: iceoryx2::port::ReceiveError,
 }
 
 /// Quality of service of one topic, fixed here so every process opens it identically.
@@ -105,10 +178,10 @@ impl Sample for StepAck {}
 
 /// Creates this process's node in the run's namespace. Node names (`world-sim`, `robot-3`, ...)
 /// are how dead-node scans tell who died.
-pub fn create_node(namespace: &RunNamespace, name: &str) -> Result<IpcNode, PortError> {
-    let node_name = NodeName::new(name).map_err(|e| PortError::Node {
+pub fn create_node(namespace: &RunNamespace, name: &str) -> Result<IpcNode, NodeCreateError> {
+    let node_name = NodeName::new(name).map_err(|source| NodeCreateError::InvalidName {
         name: name.to_string(),
-        reason: format!("{e:?}"),
+        source,
     })?;
     NodeBuilder::new()
         .name(&node_name)
@@ -116,9 +189,9 @@ pub fn create_node(namespace: &RunNamespace, name: &str) -> Result<IpcNode, Port
         // Our own handler (crate::shutdown) owns SIGTERM/SIGINT so loops end cleanly.
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
-        .map_err(|e| PortError::Node {
+        .map_err(|source| NodeCreateError::Create {
             name: name.to_string(),
-            reason: e.to_string(),
+            source,
         })
 }
 
@@ -128,7 +201,7 @@ fn open_service<T: Sample>(
     topic: Topic,
 ) -> Result<
     iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
-    PortError,
+    OpenError,
 > {
     let q = qos(topic);
     let name = namespace.service_name(topic)?;
@@ -141,15 +214,16 @@ fn open_service<T: Sample>(
         .history_size(0)
         .enable_safe_overflow(true)
         .open_or_create()
-        .map_err(|e| PortError::Service {
+        .map_err(|source| OpenError::Service {
             service: topic.service_name(),
-            reason: format!("{e:?}"),
+            source,
         })
 }
 
 /// Publishes samples of one topic.
 pub struct Publisher<T: Sample> {
     inner: IoxPublisher<ipc::Service, T, ()>,
+    topic: Topic,
     // The service must outlive its ports.
     _service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
 }
@@ -159,34 +233,47 @@ impl<T: Sample> Publisher<T> {
         node: &IpcNode,
         namespace: &RunNamespace,
         topic: Topic,
-    ) -> Result<Self, PortError> {
+    ) -> Result<Self, OpenError> {
         let service = open_service::<T>(node, namespace, topic)?;
-        let inner = service
-            .publisher_builder()
-            .create()
-            .map_err(|e| PortError::Port {
-                port: "publisher",
-                service: topic.service_name(),
-                reason: format!("{e:?}"),
-            })?;
+        let inner =
+            service
+                .publisher_builder()
+                .create()
+                .map_err(|source| OpenError::Publisher {
+                    service: topic.service_name(),
+                    source,
+                })?;
         Ok(Self {
             inner,
+            topic,
             _service: service,
         })
     }
 
     /// Writes `value` straight into a loaned shared-memory sample and sends it.
-    pub fn publish(&self, value: &T) -> Result<(), PortError> {
-        let sample = self.inner.loan_uninit()?;
+    pub fn publish(&self, value: &T) -> Result<(), PublishError> {
+        let topic = self.topic;
+        let sample = self
+            .inner
+            .loan_uninit()
+            .map_err(|source| PublishError::Loan { topic, source })?;
         let sample = sample.write_payload(*value);
-        sample.send()?;
+        sample
+            .send()
+            .map_err(|source| PublishError::Send { topic, source })?;
         Ok(())
+    }
+
+    /// The topic this publisher sends on.
+    pub fn topic(&self) -> Topic {
+        self.topic
     }
 }
 
 /// Receives samples of one topic; invalid samples are counted and never returned.
 pub struct Subscriber<T: Sample> {
     inner: IoxSubscriber<ipc::Service, T, ()>,
+    topic: Topic,
     _service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
     limits: Limits,
     accepted: u64,
@@ -201,7 +288,7 @@ impl<T: Sample> Subscriber<T> {
         namespace: &RunNamespace,
         topic: Topic,
         limits: Limits,
-    ) -> Result<Self, PortError> {
+    ) -> Result<Self, OpenError> {
         Self::with_buffer(node, namespace, topic, limits, qos(topic).buffer)
     }
 
@@ -211,7 +298,7 @@ impl<T: Sample> Subscriber<T> {
         namespace: &RunNamespace,
         topic: Topic,
         limits: Limits,
-    ) -> Result<Self, PortError> {
+    ) -> Result<Self, OpenError> {
         Self::with_buffer(node, namespace, topic, limits, qos(topic).max_buffer)
     }
 
@@ -221,19 +308,19 @@ impl<T: Sample> Subscriber<T> {
         topic: Topic,
         limits: Limits,
         buffer: usize,
-    ) -> Result<Self, PortError> {
+    ) -> Result<Self, OpenError> {
         let service = open_service::<T>(node, namespace, topic)?;
         let inner = service
             .subscriber_builder()
             .buffer_size(buffer)
             .create()
-            .map_err(|e| PortError::Port {
-                port: "subscriber",
+            .map_err(|source| OpenError::Subscriber {
                 service: topic.service_name(),
-                reason: format!("{e:?}"),
+                source,
             })?;
         Ok(Self {
             inner,
+            topic,
             _service: service,
             limits,
             accepted: 0,
@@ -244,17 +331,32 @@ impl<T: Sample> Subscriber<T> {
 
     /// Drains everything received and calls `f` on each valid sample, oldest first.
     /// Returns how many valid samples were seen.
-    pub fn for_each(&mut self, mut f: impl FnMut(&T)) -> Result<usize, PortError> {
+    pub fn for_each(&mut self, mut f: impl FnMut(&T)) -> Result<usize, ReceiveError> {
         let mut seen = 0;
-        while let Some(sample) = self.inner.receive()? {
+        while let Some(value) = self.next()? {
+            seen += 1;
+            f(&value);
+        }
+        Ok(seen)
+    }
+
+    /// The oldest valid sample not yet taken, if any (invalid ones before it are counted and
+    /// skipped).
+    #[allow(clippy::should_implement_trait)] // fallible: not an Iterator
+    pub fn next(&mut self) -> Result<Option<T>, ReceiveError> {
+        let topic = self.topic;
+        while let Some(sample) = self
+            .inner
+            .receive()
+            .map_err(|source| ReceiveError { topic, source })?
+        {
             // Copy out of shared memory first, so what is validated is what is used.
             let value: T = *sample;
             drop(sample);
             match value.validate(&self.limits) {
                 Ok(()) => {
                     self.accepted += 1;
-                    seen += 1;
-                    f(&value);
+                    return Ok(Some(value));
                 }
                 Err(rejection) => {
                     self.rejected += 1;
@@ -262,11 +364,16 @@ impl<T: Sample> Subscriber<T> {
                 }
             }
         }
-        Ok(seen)
+        Ok(None)
+    }
+
+    /// The topic this subscriber receives.
+    pub fn topic(&self) -> Topic {
+        self.topic
     }
 
     /// The newest valid sample received since the last call, if any.
-    pub fn latest(&mut self) -> Result<Option<T>, PortError> {
+    pub fn latest(&mut self) -> Result<Option<T>, ReceiveError> {
         let mut newest = None;
         self.for_each(|value| newest = Some(*value))?;
         Ok(newest)

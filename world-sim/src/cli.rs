@@ -6,8 +6,8 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use crate::World;
-use crate::lockstep::{LockstepOptions, run_lockstep};
-use crate::run::{DeathWatch, Ports, RunOptions, run_loop};
+use crate::lockstep::LockstepOptions;
+use crate::run::RunOptions;
 use caging_runtime::{ResolvedScenario, RunNamespace, Scenario, shutdown};
 
 /// The caging runtime's simulated world: rapier2d physics of the object and the robots,
@@ -61,7 +61,7 @@ pub fn main(cli: Cli) -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let mut world = match World::new(&resolved) {
+    let world = match World::new(&resolved) {
         Ok(w) => w,
         Err(e) => {
             eprintln!("world-sim: bad scenario {}: {e}", cli.scenario.display());
@@ -91,7 +91,7 @@ pub fn main(cli: Cli) -> ExitCode {
             return ExitCode::from(2);
         }
     }
-    match run(&cli, &namespace, &mut world, &resolved) {
+    match run(&cli, &namespace, world, &resolved) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("world-sim: {e:#}");
@@ -103,36 +103,18 @@ pub fn main(cli: Cli) -> ExitCode {
 fn run(
     cli: &Cli,
     namespace: &RunNamespace,
-    world: &mut World,
+    world: World,
     resolved: &ResolvedScenario,
 ) -> anyhow::Result<()> {
     shutdown::install_termination_handler()?;
-    let mut ports = Ports::open(namespace, world.robot_count())?;
-    let watch = DeathWatch::spawn(namespace.clone(), world.robot_count())?;
     let options = RunOptions {
         duration_s: cli.duration_s,
         stats_out: cli.stats_out.clone(),
-    };
-    if cli.lockstep {
-        let lockstep = LockstepOptions {
+        lockstep: cli.lockstep.then(|| LockstepOptions {
             step_deadline: Duration::from_millis(cli.step_deadline_ms),
             gate_every: cli.gate_every,
-        };
-        let stats = run_lockstep(
-            world,
-            &mut ports,
-            namespace,
-            resolved,
-            watch.flags(),
-            &options,
-            &lockstep,
-        )?;
-        if let Some(path) = &options.stats_out {
-            caging_runtime::stats::write_stats(path, &stats)?;
-        }
-    } else {
-        let rate_hz = resolved.scenario.world.rate_hz;
-        run_loop(world, &mut ports, watch.flags(), rate_hz, &options)?;
-    }
+        }),
+    };
+    crate::run::run(world, namespace, resolved, &options)?;
     Ok(())
 }

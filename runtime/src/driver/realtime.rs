@@ -1,0 +1,50 @@
+//! The realtime driver: one cycle per period of the [`RtLoop`], at the monotonic clock.
+
+use crate::clock::monotonic_ns;
+use crate::rt_loop::{OverrunAction, RtLoop};
+use crate::shutdown::termination_requested;
+use crate::task::{CycleContext, Task, TaskPorts, Wired};
+use crate::watch::PeerLiveness;
+
+use super::{DriverError, Exit, LoopConfig};
+
+pub(super) fn run<T: Task, P: TaskPorts<T>>(
+    wired: &mut Wired<T, P>,
+    rt: &mut RtLoop,
+    config: &LoopConfig,
+    peers: &dyn PeerLiveness,
+) -> Result<Exit, DriverError> {
+    let mut first = CycleContext::wall(monotonic_ns());
+    first.lost_mask = peers.dead_mask();
+    if wired.task.first_output(&first, &mut wired.output) {
+        wired
+            .send(&first)
+            .map_err(|e| DriverError::Step(e.into()))?;
+    }
+    let mut last_action = OverrunAction::None;
+    loop {
+        if termination_requested() {
+            return Ok(Exit::Terminated);
+        }
+        if config.max_cycles.is_some_and(|m| rt.stats().cycles >= m) {
+            return Ok(Exit::Finished);
+        }
+        let cycle = rt.wait_for_next_cycle();
+        if termination_requested() {
+            return Ok(Exit::Terminated);
+        }
+        let cx = CycleContext {
+            wake_late_ns: cycle.wake_late_ns,
+            overrun: last_action,
+            loop_stats: rt.stats(),
+            lost_mask: peers.dead_mask(),
+            ..CycleContext::wall(monotonic_ns())
+        };
+        wired.step(&cx)?;
+        last_action = rt.end_cycle();
+        if last_action == OverrunAction::Abort {
+            tracing::error!(node = config.name, "overrun policy `abort` ends the loop");
+            return Ok(Exit::OverrunAbort);
+        }
+    }
+}
