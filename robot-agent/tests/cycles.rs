@@ -1,0 +1,195 @@
+//! The agent's task driven one cycle at a time on a mock clock (see `common`): heartbeats,
+//! stale and rejected estimates, the safe-stop overrun policy, stalls, and lost teammates.
+
+mod common;
+
+use caging_core::Mode;
+use caging_runtime::OverrunAction;
+use common::*;
+
+#[test]
+fn a_silent_teammate_leaves_the_ring_after_the_heartbeat_bound_and_not_before() {
+    let resolved = shipped("pentagon-5");
+    let heartbeat_ns = (resolved.scenario.agents.heartbeat_stale_ms * 1e6) as u64;
+    let mut rig = Rig::new(&resolved, 1.0);
+    rig.run(10);
+    assert_eq!(rig.out.status.alive_view[2], 1);
+
+    let last = rig.status_of(2).stamp_ns;
+    rig.talking[2] = false;
+    loop {
+        let out = rig.cycle();
+        let silent_for = rig.now_ns - last;
+        if silent_for <= heartbeat_ns {
+            assert_eq!(
+                out.status.alive_view[2], 1,
+                "dropped early, {silent_for} ns silent"
+            );
+        } else {
+            assert_eq!(out.status.alive_view[2], 0, "kept, {silent_for} ns silent");
+            // The first cycle past the bound, not a later one.
+            assert!(silent_for <= heartbeat_ns + rig.period_ns);
+            break;
+        }
+    }
+    // The others stay.
+    assert_eq!(rig.out.status.alive_view[1], 1);
+    assert_eq!(rig.out.status.alive_view[3], 1);
+}
+
+#[test]
+fn a_stale_estimate_stops_the_robot_and_a_fresh_one_resumes() {
+    let resolved = shipped("pentagon-5");
+    let stale_ns = (resolved.scenario.agents.estimate_stale_ms * 1e6) as u64;
+    let mut rig = Rig::new(&resolved, 1.0);
+    let out = rig.run(5);
+    assert!(!is_safe_stop(&out), "fresh inputs act: {:?}", out.mode);
+
+    rig.estimate_age_ns = stale_ns;
+    assert!(
+        !is_safe_stop(&rig.cycle()),
+        "exactly at the bound is still fresh"
+    );
+    rig.estimate_age_ns = stale_ns + 1;
+    for _ in 0..3 {
+        assert!(is_safe_stop(&rig.cycle()));
+    }
+    rig.estimate_age_ns = 10 * MS;
+    let out = rig.cycle();
+    assert!(!is_safe_stop(&out), "fresh again: {:?}", out.mode);
+    assert_eq!(out.status.inputs_valid, 1);
+}
+
+#[test]
+fn the_safe_stop_overrun_policy_holds_two_cycles_then_resumes() {
+    let resolved = shipped("pentagon-5");
+    let mut rig = Rig::new(&resolved, 1.0);
+    rig.run(5);
+    assert!(is_safe_stop(
+        &rig.cycle_with(overrun(OverrunAction::SafeStop))
+    ));
+    assert!(is_safe_stop(&rig.cycle()), "held a second cycle");
+    assert!(!is_safe_stop(&rig.cycle()), "then resumes");
+
+    // A warning changes nothing.
+    assert!(!is_safe_stop(&rig.cycle_with(overrun(OverrunAction::Warn))));
+}
+
+#[test]
+fn a_stall_beyond_the_heartbeat_bound_is_noticed_and_costs_one_safe_cycle() {
+    let resolved = shipped("pentagon-5");
+    let heartbeat_ns = (resolved.scenario.agents.heartbeat_stale_ms * 1e6) as u64;
+    let mut rig = Rig::new(&resolved, 1.0);
+    rig.run(5);
+    assert!(!is_safe_stop(
+        &rig.cycle_with(|cx| cx.wake_late_ns = heartbeat_ns)
+    ));
+    assert_eq!(
+        rig.agent.gaps_noticed(),
+        0,
+        "a wake-up at the bound is no stall"
+    );
+
+    let out = rig.cycle_with(|cx| cx.wake_late_ns = heartbeat_ns + 1);
+    assert!(is_safe_stop(&out));
+    assert_eq!(rig.agent.gaps_noticed(), 1);
+    assert!(!is_safe_stop(&rig.cycle()), "one safe cycle only");
+    assert_eq!(rig.agent.gaps_noticed(), 1);
+}
+
+#[test]
+fn a_rejected_estimate_stops_the_robot_for_that_cycle() {
+    let resolved = shipped("pentagon-5");
+    let mut rig = Rig::new(&resolved, 1.0);
+    rig.run(5);
+    rig.now_ns += rig.period_ns;
+    rig.take_in();
+    rig.input.rejected_estimate = true;
+    let cx = caging_runtime::CycleContext::simulated(rig.now_ns);
+    caging_runtime::Task::process(&mut rig.agent, &cx, &rig.input, &mut rig.out);
+    assert!(is_safe_stop(&rig.out));
+    assert!(!is_safe_stop(&rig.cycle()), "the next cycle acts again");
+}
+
+#[test]
+fn a_dead_teammate_keeps_its_body_in_the_cage_until_the_timeout() {
+    let resolved = shipped("pentagon-5");
+    let mut rig = Rig::new(&resolved, 1.0);
+    rig.run(10);
+    assert!(!rig.agent.holds_lost_body(3));
+
+    // Teammate 3's node died: it is out of the ring, its body held.
+    rig.talking[3] = false;
+    let out = rig.cycle_with(|cx| cx.lost_mask = 1 << 3);
+    let lost_at = rig.now_ns;
+    assert_eq!(out.status.alive_view[3], 0);
+    assert!(rig.agent.holds_lost_body(3));
+    assert_ne!(out.mode, Mode::MaintainClosure, "this ring never closes");
+
+    // The ring never re-closes here, so the body is released at the timeout, not before.
+    let timeout_ns = robot_agent::LOST_TIMEOUT_NS;
+    while rig.now_ns + rig.period_ns - lost_at <= timeout_ns {
+        rig.cycle();
+        assert!(
+            rig.agent.holds_lost_body(3),
+            "released early at {} ns",
+            rig.now_ns - lost_at
+        );
+    }
+    rig.cycle();
+    assert!(!rig.agent.holds_lost_body(3), "held past the timeout");
+    assert_eq!(rig.out.status.alive_view[3], 0, "a dead node stays dead");
+}
+
+#[test]
+fn a_teammate_back_alive_is_a_member_again() {
+    let resolved = shipped("pentagon-5");
+    let mut rig = Rig::new(&resolved, 1.0);
+    rig.run(10);
+    rig.talking[1] = false;
+    rig.run(20); // 100 ms: past the 50 ms heartbeat bound
+    assert_eq!(rig.out.status.alive_view[1], 0);
+    assert!(rig.agent.holds_lost_body(1));
+
+    rig.talking[1] = true;
+    let out = rig.cycle();
+    assert_eq!(out.status.alive_view[1], 1);
+    assert!(
+        !rig.agent.holds_lost_body(1),
+        "a member again, not a lost body"
+    );
+}
+
+#[test]
+fn a_lost_body_is_released_once_the_living_robots_have_re_closed_for_the_hold_time() {
+    let resolved = shipped("pentagon-5");
+    let mut rig = Rig::new(&resolved, 0.44);
+    rig.claiming = vec![true; rig.robots];
+    while rig.cycle().mode != Mode::MaintainClosure {
+        assert!(rig.now_ns < 10_000 * MS, "the tight ring never closed");
+    }
+    rig.run(10);
+    assert!(rig.out.mode.claims_closure());
+
+    rig.talking[3] = false;
+    rig.cycle_with(|cx| cx.lost_mask = 1 << 3);
+    let lost_at = rig.now_ns;
+    assert!(rig.agent.holds_lost_body(3));
+    // Closure claims older than the loss say nothing: held for the minimum hold...
+    while rig.now_ns + rig.period_ns - lost_at <= robot_agent::LOST_MIN_HOLD_NS {
+        let out = rig.cycle();
+        assert!(
+            rig.agent.holds_lost_body(3),
+            "released early at {} ns",
+            rig.now_ns - lost_at
+        );
+        assert!(
+            out.mode.claims_closure(),
+            "the cage holds with the lost body in it"
+        );
+    }
+    // ...then released on the first cycle the living team is closed.
+    rig.cycle();
+    assert!(!rig.agent.holds_lost_body(3), "held past the re-closure");
+    assert_eq!(rig.out.status.alive_view[3], 0);
+}
