@@ -1,4 +1,7 @@
-//! The deterministic lockstep protocol (DESIGN.md section 3), shared by every process.
+//! The deterministic lockstep protocol (docs/architecture.md, section 3 "Timing: one task, two
+//! drivers"), shared by every process: wake-ups, the READY handshake, and the two roles,
+//! [`Leader`] (world-sim) and [`Follower`] (vision-stub, each agent, the launcher's gate).
+//! [`crate::driver`] runs a process's task on them.
 //!
 //! One world tick k goes: world-sim publishes `WorldState(k)` and wakes vision-stub;
 //! vision-stub answers for k (its Estimates, if a frame is due, then a [`StepAck`] carrying
@@ -14,7 +17,7 @@
 //! Samples travel on publish-subscribe services; the events below only wake a waiting
 //! process up, so a lost or spurious wake-up costs at most one wait timeout, never a sample.
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
@@ -22,9 +25,15 @@ use iceoryx2::prelude::ipc;
 use iceoryx2::service::port_factory::event::PortFactory;
 
 use crate::namespace::RunNamespace;
-use crate::ports::{IpcNode, PortError};
+use crate::ports::{IpcNode, OpenError};
 use crate::samples::MAX_ROBOTS;
 use crate::scenario::ResolvedScenario;
+
+mod follower;
+mod leader;
+
+pub use follower::{Follower, PollError, Role, Trigger, lost_mask};
+pub use leader::{Flow, LeadError, Leader, LeaderConfig};
 
 /// How long a waiting process sleeps at most before it checks for termination again.
 pub const POLL_SLICE: Duration = Duration::from_millis(20);
@@ -34,6 +43,9 @@ pub const SPIN: Duration = Duration::from_micros(50);
 
 /// How often a participant repeats READY before tick 0.
 pub const READY_REPEAT: Duration = Duration::from_millis(10);
+
+/// How long world-sim waits at start for every participant's READY.
+pub const STARTUP_DEADLINE: Duration = Duration::from_secs(30);
 
 /// Default wall-clock time world-sim waits for a due agent's answer before counting it lost.
 pub const DEFAULT_STEP_DEADLINE: Duration = Duration::from_millis(1000);
@@ -93,11 +105,15 @@ pub fn agent_period_ticks(resolved: &ResolvedScenario) -> Result<Vec<u64>, Locks
         .collect()
 }
 
+fn wake_service(participant: &str) -> String {
+    format!("caging/wake/{participant}")
+}
+
 fn open_event(
     node: &IpcNode,
     namespace: &RunNamespace,
     participant: &str,
-) -> Result<PortFactory<ipc::Service>, PortError> {
+) -> Result<PortFactory<ipc::Service>, OpenError> {
     let name = namespace.wake_service_name(participant)?;
     node.service_builder(&name)
         .event()
@@ -105,10 +121,19 @@ fn open_event(
         .max_listeners(2)
         .max_nodes(MAX_ROBOTS + 8)
         .open_or_create()
-        .map_err(|e| PortError::Service {
-            service: format!("caging/wake/{participant}"),
-            reason: format!("{e:?}"),
+        .map_err(|source| OpenError::Event {
+            service: wake_service(participant),
+            source,
         })
+}
+
+/// Waiting for a wake-up failed (not a timeout, not a signal: the event service broke).
+#[derive(Debug, thiserror::Error)]
+#[error("waiting on {service:?} failed")]
+pub struct WaitError {
+    pub service: String,
+    #[source]
+    pub source: ListenerWaitError,
 }
 
 /// This process's wake-up: others notify it when a sample it waits for was published.
@@ -123,19 +148,19 @@ impl Wake {
         node: &IpcNode,
         namespace: &RunNamespace,
         participant: &str,
-    ) -> Result<Self, PortError> {
+    ) -> Result<Self, OpenError> {
         let service = open_event(node, namespace, participant)?;
-        let listener = service
-            .listener_builder()
-            .create()
-            .map_err(|e| PortError::Port {
-                port: "listener",
-                service: format!("caging/wake/{participant}"),
-                reason: format!("{e:?}"),
-            })?;
+        let listener =
+            service
+                .listener_builder()
+                .create()
+                .map_err(|source| OpenError::Listener {
+                    service: wake_service(participant),
+                    source,
+                })?;
         Ok(Self {
             listener,
-            service: format!("caging/wake/{participant}"),
+            service: wake_service(participant),
             _service: service,
         })
     }
@@ -145,30 +170,29 @@ impl Wake {
     ///
     /// Polls for [`SPIN`] first: the answer usually comes within microseconds, and waking a
     /// blocked process on an idle virtual CPU costs far more than that.
-    pub fn wait(&self, timeout: Duration) -> Result<(), PortError> {
-        let spin_until = std::time::Instant::now() + SPIN.min(timeout);
+    pub fn wait(&self, timeout: Duration) -> Result<(), WaitError> {
+        let spin_until = Instant::now() + SPIN.min(timeout);
         loop {
             match self.listener.try_wait(|_| {}) {
                 Ok(0) => {}
                 Ok(_) => return Ok(()),
-                Err(e) => {
-                    return Err(PortError::Wait {
-                        service: self.service.clone(),
-                        reason: format!("{e:?}"),
-                    });
-                }
+                Err(source) => return Err(self.error(source)),
             }
-            if std::time::Instant::now() >= spin_until {
+            if Instant::now() >= spin_until {
                 break;
             }
             std::thread::yield_now();
         }
         match self.listener.timed_wait(|_| {}, timeout) {
             Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
-            Err(e) => Err(PortError::Wait {
-                service: self.service.clone(),
-                reason: format!("{e:?}"),
-            }),
+            Err(source) => Err(self.error(source)),
+        }
+    }
+
+    fn error(&self, source: ListenerWaitError) -> WaitError {
+        WaitError {
+            service: self.service.clone(),
+            source,
         }
     }
 }
@@ -184,16 +208,16 @@ impl Waker {
         node: &IpcNode,
         namespace: &RunNamespace,
         participant: &str,
-    ) -> Result<Self, PortError> {
+    ) -> Result<Self, OpenError> {
         let service = open_event(node, namespace, participant)?;
-        let notifier = service
-            .notifier_builder()
-            .create()
-            .map_err(|e| PortError::Port {
-                port: "notifier",
-                service: format!("caging/wake/{participant}"),
-                reason: format!("{e:?}"),
-            })?;
+        let notifier =
+            service
+                .notifier_builder()
+                .create()
+                .map_err(|source| OpenError::Notifier {
+                    service: wake_service(participant),
+                    source,
+                })?;
         Ok(Self {
             notifier,
             _service: service,
