@@ -2,7 +2,6 @@
 //! per robot as one process group, supervises and records the run, injects faults on request,
 //! and writes the report, trace and plots.
 
-pub mod bench;
 pub mod faults;
 pub mod monitor;
 pub mod observation;

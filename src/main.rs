@@ -48,10 +48,10 @@ enum Cmd {
     #[command(hide = true, name = "robot-agent")]
     RobotAgent(robot_agent::cli::Cli),
     /// Latency benchmarks: transports, sense to actuate, agent loops, control step.
-    Bench(caging::bench::BenchArgs),
+    Bench(caging_bench::BenchArgs),
     // The echoing side of one transport case of `caging bench`.
     #[command(hide = true, name = "bench-peer")]
-    BenchPeer(caging::bench::PeerArgs),
+    BenchPeer(caging_bench::PeerArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -152,8 +152,8 @@ fn main() -> ExitCode {
         Cmd::WorldSim(args) => world_sim::cli::main(args),
         Cmd::VisionStub(args) => vision_stub::cli::main(args),
         Cmd::RobotAgent(args) => robot_agent::cli::main(args),
-        Cmd::BenchPeer(args) => caging::bench::peer_main(args),
-        Cmd::Bench(args) => match caging::bench::run(args) {
+        Cmd::BenchPeer(args) => caging_bench::peer_main(args),
+        Cmd::Bench(args) => match caging_bench::run(args) {
             Ok(code) => ExitCode::from(code as u8),
             Err(e) => {
                 eprintln!("caging bench: {e:#}");

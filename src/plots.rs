@@ -10,19 +10,9 @@ use plotters::prelude::*;
 
 use crate::report::{AgentEntry, TraceRow};
 
-/// The plots' colours (one per robot or per transport), shared by every SVG the tool draws.
-pub const PALETTE: [RGBColor; 10] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(127, 127, 127),
-    RGBColor(188, 189, 34),
-    RGBColor(23, 190, 207),
-];
+/// The plots' colours (one per robot or per transport), shared by every SVG the tool draws;
+/// defined once, with the benchmarks' plots.
+pub use caging_bench::PALETTE;
 
 fn colour(i: usize) -> RGBColor {
     PALETTE[i % PALETTE.len()]

@@ -1220,3 +1220,56 @@ pub fn ratios(results: &[TransportResult]) -> Vec<super::Ratio> {
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn result(transport: &str, mode: &str, payload: &str, p50_us: f64) -> TransportResult {
+        TransportResult {
+            transport: transport.into(),
+            mode: mode.into(),
+            payload: payload.into(),
+            bytes: 0,
+            samples: 10,
+            lost: 0,
+            p50_us,
+            p99_us: p50_us,
+            p999_us: p50_us,
+            max_us: p50_us,
+            mean_us: p50_us,
+            skipped: None,
+        }
+    }
+
+    #[test]
+    fn ratios_compare_ours_with_each_measured_alternative_of_the_same_case() {
+        let mut skipped = result("udp", "poll", "world_state", 1.0);
+        skipped.skipped = Some("too large".into());
+        let results = [
+            result("ours", "poll", "world_state", 2.0),
+            result("iceoryx2", "poll", "world_state", 1.0),
+            result("uds", "poll", "world_state", 8.0),
+            skipped,
+            // Another payload's numbers never enter the world_state ratios.
+            result("crossbeam", "poll", "control", 0.5),
+        ];
+        let ratios = ratios(&results);
+        let got: Vec<(&str, f64)> = ratios.iter().map(|r| (r.what.as_str(), r.ratio)).collect();
+        assert_eq!(
+            got,
+            [
+                ("world_state poll: ours / iceoryx2", 2.0),
+                ("world_state poll: ours / uds", 0.25),
+            ]
+        );
+    }
+
+    #[test]
+    fn payloads_round_trip_through_the_peer_command_line() {
+        for payload in [Payload::WorldState, Payload::Control, Payload::Bytes(4096)] {
+            assert_eq!(Payload::parse(&payload.arg()).unwrap(), payload);
+        }
+        assert!(Payload::parse("lots").is_err());
+    }
+}

@@ -10,6 +10,11 @@
 //!
 //! Ratios measured in the same run are the headline, since absolute times move with the
 //! machine and its load.
+//!
+//! The benchmarks re-execute the running binary (`std::env::current_exe`) as `caging run` and
+//! `caging bench-peer`, so [`run`] and [`peer_main`] are meant to be called from the `caging`
+//! launcher's main, which has both subcommands. This crate does not depend on the launcher
+//! crate (`caging`): the launcher depends on it.
 
 mod loops;
 mod plots;
@@ -22,6 +27,7 @@ use anyhow::Context;
 use serde::Serialize;
 
 pub use loops::{ControlStepResult, LoopResult, SenseResult};
+pub use plots::PALETTE;
 pub use transport::{PeerArgs, TransportResult, peer_main};
 
 /// Arguments of `caging bench`.
@@ -259,4 +265,32 @@ fn print_table(r: &BenchReport) {
         }
     }
     println!("\nwall time {:.0} s", r.wall_time_s);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(sections: &[&str]) -> BenchArgs {
+        BenchArgs {
+            quick: true,
+            out: None,
+            samples: None,
+            sections: sections.iter().map(|s| s.to_string()).collect(),
+        }
+    }
+
+    #[test]
+    fn no_section_list_runs_every_section() {
+        for section in ["transport", "sense", "loops", "step"] {
+            assert!(wants(&args(&[]), section));
+        }
+    }
+
+    #[test]
+    fn a_section_list_runs_only_the_sections_it_names() {
+        let a = args(&["transport", "step"]);
+        assert!(wants(&a, "transport") && wants(&a, "step"));
+        assert!(!wants(&a, "sense") && !wants(&a, "loops"));
+    }
 }

@@ -6,7 +6,21 @@ use std::path::{Path, PathBuf};
 use plotters::prelude::*;
 
 use super::BenchReport;
-use crate::plots::PALETTE;
+
+/// The plots' colours (one per robot or per transport), shared by every SVG the tool draws
+/// (the launcher's trajectory and loop plots use it too).
+pub const PALETTE: [RGBColor; 10] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+];
 
 pub fn write_all(report: &BenchReport, out: &Path) -> anyhow::Result<Vec<PathBuf>> {
     let mut written = Vec::new();
