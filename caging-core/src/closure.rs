@@ -1,5 +1,6 @@
-//! Robot i's local object-closure test (paper §3.2, Prop. 2) plus the winding condition that
-//! rules out the pairwise test's false positives (DESIGN.md §4, "Enclosure").
+//! Robot i's local object-closure test (the paper, section 3.2, Propositions 1 and 2: its
+//! C-obstacle must overlap both ring neighbours', g_j ≤ δ1 < 0) plus the winding condition that
+//! rules out the pairwise test's false positives (docs/architecture.md section 4).
 //!
 //! Soundness argument. C_obj,i (eq. 1) is open and convex. For each ring pair the witness
 //! w_{l,i} is interior to C_obj,l ∩ C_obj,i when G ≤ δ1 < 0, and the chain point s_i is
@@ -17,8 +18,11 @@ use std::f64::consts::PI;
 /// Inputs of one robot's closure test.
 #[derive(Debug, Clone, Copy)]
 pub struct ClosureInput<'a> {
+    /// The run's fixed object and robot shapes.
     pub geometry: &'a CageGeometry,
+    /// The estimated object pose and its orientation interval (the paper's J_i, section 3.3).
     pub object: ObjectEstimate,
+    /// The robot running the test.
     pub own: Pose,
     /// Previous robot counter-clockwise about the object.
     pub left: Pose,
@@ -35,6 +39,8 @@ pub struct ClosureInput<'a> {
 /// Outcome of the closure test; margins are positive when satisfied, so they can be logged.
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct ClosureReport {
+    /// Both overlaps, the winding and the object clearance hold: this robot's share of
+    /// object closure.
     pub closed: bool,
     /// −G_left.
     pub margin_left: f64,
@@ -44,10 +50,16 @@ pub struct ClosureReport {
     pub winding_margin: f64,
     /// Robot-object clearance at the estimated pose (≥ −contact_tolerance required).
     pub object_clearance: f64,
+    /// The active constraint G against the left neighbour.
     pub left: ActiveConstraint,
+    /// The active constraint G against the right neighbour.
     pub right: ActiveConstraint,
+    /// A point in both this robot's and the left neighbour's C-obstacle (the same point the
+    /// neighbour computes), a link of the closed chain around the object.
     pub witness_left: DVec2,
+    /// The same for the right neighbour.
     pub witness_right: DVec2,
+    /// A point of this robot's own C-obstacle, between the two witnesses in the chain.
     pub chain_point: DVec2,
 }
 
@@ -56,7 +68,10 @@ fn step(from: DVec2, to: DVec2) -> f64 {
     from.perp_dot(to).atan2(from.dot(to))
 }
 
-/// Robot i's test from its two ring neighbours. O(m + l): independent of the team size.
+/// Robot i's test from its two ring neighbours (Proposition 2, with the pair constraints made
+/// robust to the orientation interval as in section 3.3 and to polygonal robots through the
+/// virtual points of Proposition 3). O(m + l): independent of the team size. Allocation-free,
+/// so it runs inside a control step.
 pub fn closure_test(input: &ClosureInput) -> ClosureReport {
     let geo = input.geometry;
     let obj = &input.object;

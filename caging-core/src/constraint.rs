@@ -1,5 +1,8 @@
-//! Pair constraints g_j(p_i, p_k) = n_j(θ)·(p_i − p_k) − h_j, their rotation-robust form
-//! (the paper's J_i) and the pair test for point, disc and polygonal robots.
+//! Pair constraints g_j(p_i, p_k) = n_j(θ)·(p_i − p_k) − h_j (the paper, section 3.2: the
+//! inequalities that delimit I_i), their rotation-robust form (the paper's J_i, section 3.3)
+//! and the pair test for point, disc and polygonal robots (section 3.4, Proposition 3). Their
+//! gradients satisfy ∂g_j/∂p_k = −∂g_j/∂p_i (the paper, eq. 7), which the controller's
+//! Proposition 4 rests on. See docs/architecture.md section 4.
 
 use crate::difference_body::{DifferenceBody, wrap_angle};
 use crate::polygon::{ConvexPolygon, PolygonError};
@@ -12,11 +15,14 @@ use std::f64::consts::PI;
 /// A planar pose.
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct Pose {
+    /// Position of the body's reference point, world frame (m).
     pub position: DVec2,
+    /// Heading (rad).
     pub theta: f64,
 }
 
 impl Pose {
+    /// A pose from its position and heading.
     pub const fn new(position: DVec2, theta: f64) -> Self {
         Self { position, theta }
     }
@@ -25,7 +31,9 @@ impl Pose {
 /// The estimated object pose and the half-width Δ of its orientation interval.
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct ObjectEstimate {
+    /// Estimated position of the object's reference point q (m).
     pub position: DVec2,
+    /// Estimated orientation θ̂ (rad).
     pub theta: f64,
     /// Δ ≥ 0: the true orientation lies in [θ̂ − Δ, θ̂ + Δ].
     pub delta: f64,
@@ -52,28 +60,50 @@ pub struct ActiveConstraint {
     pub gradient: DVec2,
     /// Index of the active half-plane of D (nearest one for arcs and corners).
     pub index: usize,
+    /// Which part of the constraint set is active.
     pub kind: ActiveKind,
 }
 
 /// Robot footprint. Polygons are in the robot's body frame and must contain its origin.
 #[derive(Debug, Clone, PartialEq)]
 pub enum RobotShape {
+    /// A point robot (the paper's starting case, section 3.2).
     Point,
-    Disc { radius: f64 },
+    /// A disc of `radius` (m) about the reference point: D is inflated by 2·radius.
+    Disc {
+        /// Radius (m), finite and non-negative.
+        radius: f64,
+    },
+    /// A convex polygon in the body frame, tested through virtual points (Proposition 3).
     Polygon(ConvexPolygon),
 }
 
+/// Why [`CageGeometry::new`] refuses an object and robot shape.
 #[derive(Debug, thiserror::Error, PartialEq, Clone)]
 pub enum ShapeError {
+    /// A disc radius that is negative, NaN or infinite.
     #[error("disc robot radius must be finite and non-negative, got {radius}")]
-    BadRadius { radius: f64 },
+    BadRadius {
+        /// The radius given (m).
+        radius: f64,
+    },
     #[error(
         "polygonal robot footprint must contain the robot's reference point (origin), \
          nearest vertex is {nearest:?}"
     )]
-    OriginOutsideFootprint { nearest: DVec2 },
+    /// A polygonal footprint that does not contain the robot's reference point: poses
+    /// would not place the footprint over the robot.
+    OriginOutsideFootprint {
+        /// The footprint's vertex nearest to the origin (m, body frame).
+        nearest: DVec2,
+    },
+    /// parry (the collision library) could not build its convex shape from the vertices.
     #[error("parry rejected the polygon with {vertices} vertices")]
-    Parry { vertices: usize },
+    Parry {
+        /// How many vertices the polygon has.
+        vertices: usize,
+    },
+    /// The vertex list is not a valid convex polygon.
     #[error(transparent)]
     Polygon(#[from] PolygonError),
 }
@@ -236,9 +266,11 @@ pub struct CageGeometry {
 /// Result of one pair test between a robot and a ring neighbour.
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct PairTest {
+    /// The active constraint G of the pair (robust to the orientation interval).
     pub constraint: ActiveConstraint,
-    /// The (virtual, Proposition 3) point of the robot itself and of the neighbour.
+    /// The (virtual, Proposition 3) point of the robot itself.
     pub own_point: DVec2,
+    /// The (virtual) point of the neighbour.
     pub other_point: DVec2,
 }
 
@@ -249,6 +281,8 @@ fn to_parry(poly: &ConvexPolygon) -> Result<PConvex, ShapeError> {
 }
 
 impl CageGeometry {
+    /// Precomputes D, the footprint and the object's edges for `object` and robots of
+    /// `shape`; refuses shapes the tests cannot use.
     pub fn new(object: &ConvexPolygon, shape: RobotShape) -> Result<Self, ShapeError> {
         let mut body = DifferenceBody::new(object);
         let mut footprint = None;
@@ -292,12 +326,15 @@ impl CageGeometry {
         })
     }
 
+    /// The object O in its body frame.
     pub fn object(&self) -> &ConvexPolygon {
         &self.object
     }
+    /// The difference body D = O ⊕ (−O), inflated by 2r for disc robots.
     pub fn body(&self) -> &DifferenceBody {
         &self.body
     }
+    /// The robots' footprint.
     pub fn shape(&self) -> &RobotShape {
         &self.shape
     }

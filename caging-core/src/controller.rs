@@ -1,5 +1,8 @@
-//! The switched controller of Fig. 8 (eqs. 3-6), plus an approach phase, SafeStop/Done and
-//! differential-drive tracking. `Controller::step` does not allocate.
+//! The switched controller of the paper's Fig. 8 (eqs. 3-6), plus an approach phase,
+//! SafeStop/Done and differential-drive tracking. `Controller::step` does not allocate, so an
+//! agent calls it from its real-time loop. Proposition 4 (closure, once reached, is kept) rests
+//! on eq. 7 and on the gains never saturating (`2·k1 + k2 ≤ max_speed`, checked by
+//! [`ControllerConfig::validate`]). See docs/architecture.md section 4.
 
 use crate::MAX_ROBOTS;
 use crate::closure::{ClosureInput, ClosureReport, closure_test};
@@ -9,18 +12,27 @@ use crate::ring::Ring;
 use glam::DVec2;
 use std::f64::consts::PI;
 
+/// The controller's mode: the paper's three (Fig. 8) plus Approach, SafeStop and Done. The
+/// `u8` discriminant is the `mode` byte of the agents' samples.
 #[repr(u8)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 pub enum Mode {
+    /// Move to an evenly spaced slot about the object (a potential field, before Enclose).
     Approach = 0,
+    /// Close the cage: eq. 3 drives both neighbour constraints into the band δ2 ≤ G ≤ δ1.
     Enclose = 1,
+    /// Closure holds: eq. 4, the closure term plus the goal term once the team agrees.
     MaintainClosure = 2,
+    /// Closure holds with both constraints inside the band: eq. 6, the goal term alone.
     GoToGoal = 3,
+    /// Stopped: inputs stale or missing, or fewer than three robots in the ring.
     SafeStop = 4,
+    /// The object is at the goal with closure held.
     Done = 5,
 }
 
 impl Mode {
+    /// Every mode, in discriminant order.
     pub const ALL: [Mode; 6] = [
         Mode::Approach,
         Mode::Enclose,
@@ -30,6 +42,7 @@ impl Mode {
         Mode::Done,
     ];
 
+    /// The mode's name as logs and reports spell it.
     pub const fn as_str(self) -> &'static str {
         match self {
             Mode::Approach => "Approach",
@@ -41,6 +54,7 @@ impl Mode {
         }
     }
 
+    /// The mode whose discriminant is `v` (a byte read from shared memory), or None.
     pub const fn from_u8(v: u8) -> Option<Mode> {
         match v {
             0 => Some(Mode::Approach),
@@ -65,12 +79,62 @@ impl std::fmt::Display for Mode {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+/// How a robot moves, and so which [`Command`] the controller emits for it. The one kinematics
+/// type of the workspace: the scenario's `robots.kinematics` key (serde, snake_case:
+/// `"holonomic"`, `"differential_drive"`) and, as its `u8` discriminant, the `drive` byte of a
+/// `Control` sample in shared memory, which world-sim reads back with [`Kinematics::from_u8`].
+///
+/// ```
+/// use caging_core::Kinematics;
+///
+/// assert_eq!(Kinematics::DifferentialDrive as u8, 1);
+/// assert_eq!(Kinematics::try_from(0), Ok(Kinematics::Holonomic));
+/// assert!(Kinematics::try_from(7).is_err());
+/// ```
+#[repr(u8)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "snake_case")]
 pub enum Kinematics {
-    Holonomic,
-    DifferentialDrive,
+    /// Moves in any direction: the command is the world-frame velocity u_i itself
+    /// ([`Command::Velocity`]); on the wire `command.vx, command.vy`, with `omega` turning the
+    /// body.
+    #[default]
+    Holonomic = 0,
+    /// A unicycle: the controller tracks u_i with a point [`ControllerConfig::lookahead`] ahead
+    /// of the wheel axle and emits [`Command::Unicycle`]; on the wire `command.vx` is the
+    /// forward speed along the heading, `omega` the turn rate and `vy` must be 0.
+    DifferentialDrive = 1,
 }
 
+/// A `drive` byte that names no [`Kinematics`] (read from shared memory, so any value can
+/// arrive).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("drive kind {0} is neither holonomic (0) nor differential drive (1)")]
+pub struct UnknownKinematics(pub u8);
+
+impl Kinematics {
+    /// The kinematics whose discriminant is `value`, or None for any other byte.
+    pub const fn from_u8(value: u8) -> Option<Self> {
+        match value {
+            0 => Some(Self::Holonomic),
+            1 => Some(Self::DifferentialDrive),
+            _ => None,
+        }
+    }
+}
+
+impl TryFrom<u8> for Kinematics {
+    type Error = UnknownKinematics;
+
+    fn try_from(value: u8) -> Result<Self, Self::Error> {
+        Self::from_u8(value).ok_or(UnknownKinematics(value))
+    }
+}
+
+/// Gains, thresholds and limits of the controller; [`ControllerConfig::validate`] checks the
+/// rules between them.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ControllerConfig {
     /// Gain of the closure terms (eqs. 3, 4), m/s.
@@ -84,12 +148,15 @@ pub struct ControllerConfig {
     /// Hysteresis on G (m): closure is left only above δ1 + hysteresis, a = ±1 is held
     /// until G is hysteresis inside the band.
     pub hysteresis: f64,
+    /// Largest commanded speed (m/s): u_i is saturated to it.
     pub max_speed: f64,
     /// Differential drive only, rad/s.
     pub max_turn_rate: f64,
     /// Differential drive: distance L of the tracked point ahead of the wheel axle.
     pub lookahead: f64,
+    /// Where the object is to go (m): the minimum of φ (eq. 5).
     pub goal: DVec2,
+    /// The object is at the goal within this distance (m): Done.
     pub goal_tolerance: f64,
     /// φ is quadratic within this distance of the goal and conic beyond (eq. 5).
     pub goal_slowdown_radius: f64,
@@ -135,37 +202,91 @@ impl Default for ControllerConfig {
     }
 }
 
+/// Why [`ControllerConfig::validate`] (and so [`Controller::new`]) refuses a configuration.
+/// The one place these rules live: scenario validation calls `validate` too.
 #[derive(Debug, thiserror::Error, PartialEq, Clone)]
 pub enum ConfigError {
+    /// A NaN or infinite value.
     #[error("`{field}` must be finite, got {value}")]
-    NonFinite { field: &'static str, value: f64 },
+    NonFinite {
+        /// The [`ControllerConfig`] field.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// Zero or negative where only a positive value makes sense (gains, limits, tolerances).
     #[error("`{field}` must be positive, got {value}")]
-    NotPositive { field: &'static str, value: f64 },
+    NotPositive {
+        /// The [`ControllerConfig`] field.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// Negative where zero is the least meaningful value.
     #[error("`{field}` must not be negative, got {value}")]
-    Negative { field: &'static str, value: f64 },
+    Negative {
+        /// The [`ControllerConfig`] field.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// The band of section 4 needs δ2 < δ1 < 0: closure (G ≤ δ1) means overlap, and the
+    /// jamming threshold δ2 lies deeper.
     #[error("thresholds need delta2 < delta1 < 0, got delta1 = {delta1}, delta2 = {delta2}")]
-    Thresholds { delta1: f64, delta2: f64 },
+    Thresholds {
+        /// δ1 (m).
+        delta1: f64,
+        /// δ2 (m).
+        delta2: f64,
+    },
+    /// The hysteresis would push a threshold out of the band or make the band's two ends
+    /// meet.
     #[error(
         "hysteresis {hysteresis} too large: need delta1 + hysteresis < 0 and \
          2*hysteresis < delta1 - delta2 (delta1 = {delta1}, delta2 = {delta2})"
     )]
     Hysteresis {
+        /// The hysteresis (m of G).
         hysteresis: f64,
+        /// δ1 (m).
         delta1: f64,
+        /// δ2 (m).
         delta2: f64,
     },
+    /// The closure and goal terms together could exceed the speed limit: saturation would
+    /// break eq. 7's cancellation between neighbours that Proposition 4 needs.
     #[error(
         "2*k1 + k2 = {sum} exceeds max_speed {max_speed}; saturation would break the \
          cancellation in Proposition 4"
     )]
-    GainsExceedSpeed { sum: f64, max_speed: f64 },
+    GainsExceedSpeed {
+        /// 2·k1 + k2 (m/s).
+        sum: f64,
+        /// The speed limit (m/s).
+        max_speed: f64,
+    },
+    /// The winding condition's margin outside [0, π/2).
     #[error("angle_margin {value} must be in [0, pi/2)")]
-    AngleMargin { value: f64 },
+    AngleMargin {
+        /// The margin (rad).
+        value: f64,
+    },
+    /// The object and robot shapes cannot form a cage geometry.
     #[error(transparent)]
     Shape(#[from] ShapeError),
 }
 
 impl ControllerConfig {
+    /// Checks every value and the rules between them (the δ band, the hysteresis inside it,
+    /// 2·k1 + k2 ≤ max_speed for Proposition 4, the winding margin).
+    ///
+    /// ```
+    /// use caging_core::{ConfigError, ControllerConfig};
+    ///
+    /// assert_eq!(ControllerConfig::default().validate(), Ok(()));
+    /// let inverted = ControllerConfig { delta1: -0.2, delta2: -0.04, ..Default::default() };
+    /// assert!(matches!(inverted.validate(), Err(ConfigError::Thresholds { .. })));
+    /// ```
     pub fn validate(&self) -> Result<(), ConfigError> {
         let fields = [
             ("k1", self.k1),
@@ -249,17 +370,22 @@ impl ControllerConfig {
 /// Everything a robot knows at one control step. Fixed size, `Copy`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ControlInput {
+    /// This robot's index in the team (and in `teammates`).
     pub own_index: usize,
+    /// This robot's own pose.
     pub own: Pose,
     /// Teammates' poses by robot index (the own entry is replaced by `own`).
     pub teammates: [Pose; MAX_ROBOTS],
     /// Which entries of `teammates` are alive and fresh.
     pub valid: [bool; MAX_ROBOTS],
+    /// The object estimate with its orientation interval.
     pub object: ObjectEstimate,
     /// False (stale or missing estimate) ⇒ SafeStop with zero command.
     pub inputs_valid: bool,
     /// Every alive teammate's status also claims closure: gates the goal term.
     pub team_closed: bool,
+    /// The object is known to be at the goal (the world's own test), beyond this robot's
+    /// estimate.
     pub object_at_goal: bool,
     /// Teammates lost since the team last closed whose bodies stay where they stopped (their
     /// perceived poses are in `teammates`). Until the living ring has closed, they are static
@@ -290,10 +416,16 @@ pub enum Command {
     /// World-frame velocity (vx, vy).
     Velocity(DVec2),
     /// Forward speed v and turn rate ω.
-    Unicycle { v: f64, omega: f64 },
+    Unicycle {
+        /// Forward speed along the heading (m/s).
+        v: f64,
+        /// Turn rate (rad/s).
+        omega: f64,
+    },
 }
 
 impl Command {
+    /// Whether the command stands the robot still.
     pub fn is_zero(&self) -> bool {
         match *self {
             Command::Velocity(v) => v == DVec2::ZERO,
@@ -302,22 +434,31 @@ impl Command {
     }
 }
 
+/// What one control step decided, with the closure test behind it (for status and logs).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ControlOutput {
+    /// The mode after this step's transitions.
     pub mode: Mode,
+    /// The actuator command (zero in SafeStop and Done).
     pub command: Command,
     /// u_i: the desired world-frame velocity of the robot (before differential-drive tracking).
     pub desired_velocity: DVec2,
+    /// This robot's closure test against its ring neighbours.
     pub closure: ClosureReport,
+    /// (left, right) ring neighbours; None without a ring of at least three.
     pub neighbours: Option<(usize, usize)>,
     /// Active G for the left and right neighbour (NaN without a ring).
     pub g_left: f64,
+    /// Active G for the right neighbour (NaN without a ring).
     pub g_right: f64,
     /// The band coefficients b (left) and a (right) of eqs. 3-4.
     pub coeff_left: i8,
+    /// The band coefficient a of the right neighbour.
     pub coeff_right: i8,
 }
 
+/// One robot's switched controller (Fig. 8): holds the mode, the ring and the band
+/// coefficients between steps; built once per run, stepped once per control period.
 #[derive(Debug, Clone)]
 pub struct Controller {
     config: ControllerConfig,
@@ -354,6 +495,8 @@ fn saturate(v: DVec2, max: f64) -> DVec2 {
 }
 
 impl Controller {
+    /// A controller in Approach for robots of `shape` and `kinematics` caging `object`;
+    /// refuses an invalid `config` or shape.
     pub fn new(
         config: ControllerConfig,
         object: &ConvexPolygon,
@@ -377,15 +520,19 @@ impl Controller {
         })
     }
 
+    /// The current mode.
     pub fn mode(&self) -> Mode {
         self.mode
     }
+    /// The configuration it was built with.
     pub fn config(&self) -> &ControllerConfig {
         &self.config
     }
+    /// The precomputed object and robot geometry.
     pub fn geometry(&self) -> &CageGeometry {
         &self.geometry
     }
+    /// The ring of living robots as of the last step.
     pub fn ring(&self) -> &Ring {
         &self.ring
     }
@@ -443,7 +590,10 @@ impl Controller {
         }
     }
 
-    /// One control step. O(n) for the ring ordering, O(m + l) for the closure test and law.
+    /// One control step: ring neighbours, closure test, mode transition (Fig. 8) and the
+    /// control law of the mode (eq. 3 in Enclose, eq. 4 in MaintainClosure, eq. 6 in GoToGoal,
+    /// with u_T of eq. 5). O(n) for the ring ordering, O(m + l) for the closure test and law;
+    /// no allocation.
     pub fn step(&mut self, input: &ControlInput) -> ControlOutput {
         let c = self.config;
         let me = input.own_index.min(MAX_ROBOTS - 1);

@@ -1,5 +1,11 @@
-//! The difference body D = O ⊕ (−O) (DESIGN.md §4), stored as half-planes n_j·d ≤ h_j in the
-//! object's body frame, optionally inflated by a disc B_2r for disc robots of radius r.
+//! The difference body D = O ⊕ (−O) (docs/architecture.md section 4), stored as half-planes
+//! n_j·d ≤ h_j in the object's body frame, optionally inflated by a disc B_2r for disc robots
+//! of radius r.
+//!
+//! Two point robots' C-obstacles (the paper, eq. 1) overlap exactly when their difference
+//! p_i − p_k lies in D(θ): its half-planes are the paper's pair constraints g_j (section 3.2),
+//! the 2m sides of I_i, and the gradients of g_j with respect to p_i and p_k are opposite
+//! (eq. 7).
 
 use crate::polygon::ConvexPolygon;
 use glam::DVec2;
@@ -11,6 +17,7 @@ const MERGE_ANGLE: f64 = 1e-9;
 /// One side of D: `normal·d ≤ offset`, `normal` unit in the body frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HalfPlane {
+    /// Outward unit normal n_j, body frame.
     pub normal: DVec2,
     /// h_j: the object's width across `normal`.
     pub offset: f64,
@@ -23,8 +30,11 @@ pub struct HalfPlane {
 /// Signed distance of a body-frame point to D with its gradient and nearest half-plane.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SignedDistance {
+    /// Signed distance (m), negative inside D.
     pub value: f64,
+    /// Unit gradient of the distance with respect to the point.
     pub gradient: DVec2,
+    /// Index of the nearest half-plane.
     pub index: usize,
 }
 
@@ -47,6 +57,7 @@ pub(crate) fn wrap_angle(a: f64) -> f64 {
 }
 
 impl DifferenceBody {
+    /// D = O ⊕ (−O) of `object`, with parallel edges merged (D has at most 2m sides).
     pub fn new(object: &ConvexPolygon) -> Self {
         let v = object.vertices();
         let n = v.len();
@@ -119,10 +130,12 @@ impl DifferenceBody {
         self
     }
 
+    /// The disc robots' radius r D is inflated by (0 for point and polygonal robots).
     pub fn robot_radius(&self) -> f64 {
         self.robot_radius
     }
 
+    /// The sides n_j·d ≤ h_j of D, by increasing normal angle.
     pub fn halfplanes(&self) -> &[HalfPlane] {
         &self.halfplanes
     }
@@ -132,6 +145,7 @@ impl DifferenceBody {
         &self.vertices
     }
 
+    /// The object's centroid in its body frame.
     pub fn object_centroid(&self) -> DVec2 {
         self.object_centroid
     }

@@ -8,22 +8,50 @@ const MIN_AREA: f64 = 1e-9;
 /// Why a vertex list is not a valid convex polygon.
 #[derive(Debug, thiserror::Error, PartialEq, Clone)]
 pub enum PolygonError {
+    /// Fewer than three vertices.
     #[error("a polygon needs at least 3 vertices, got {count}")]
-    TooFewVertices { count: usize },
+    TooFewVertices {
+        /// How many were given.
+        count: usize,
+    },
+    /// A NaN or infinite coordinate.
     #[error("vertex {index} has a non-finite coordinate")]
-    NonFinite { index: usize },
+    NonFinite {
+        /// The vertex.
+        index: usize,
+    },
+    /// Clockwise order (the rest of the library assumes counter-clockwise).
     #[error("vertices are ordered clockwise; counter-clockwise is required")]
     Clockwise,
+    /// A reflex or collinear corner.
     #[error("vertex {index} makes the polygon non-convex (reflex or collinear corner)")]
-    NotConvex { index: usize },
+    NotConvex {
+        /// The corner's vertex.
+        index: usize,
+    },
+    /// Numerically a segment or a point.
     #[error("polygon is degenerate: area {area} is not above {MIN_AREA}")]
-    Degenerate { area: f64 },
+    Degenerate {
+        /// Its area (m²).
+        area: f64,
+    },
+    /// All left turns, but winding more than once (a star).
     #[error("polygon winds around its interior more than once (self-intersecting)")]
     SelfIntersecting,
+    /// [`ConvexPolygon::regular`] with fewer than three sides.
     #[error("a regular polygon needs at least 3 sides, got {sides}")]
-    TooFewSides { sides: usize },
+    TooFewSides {
+        /// How many were asked for.
+        sides: usize,
+    },
+    /// A size that is not finite and positive.
     #[error("dimension `{name}` must be finite and positive, got {value}")]
-    BadDimension { name: &'static str, value: f64 },
+    BadDimension {
+        /// Which dimension.
+        name: &'static str,
+        /// Its value (m).
+        value: f64,
+    },
 }
 
 /// A strictly convex polygon, vertices counter-clockwise, in its own body frame
@@ -150,10 +178,12 @@ impl ConvexPolygon {
         ])
     }
 
+    /// Area (m²), positive for the counter-clockwise order.
     pub fn area(&self) -> f64 {
         signed_area(&self.vertices)
     }
 
+    /// Centroid of the area, body frame.
     pub fn centroid(&self) -> DVec2 {
         let v = &self.vertices;
         let n = v.len();

@@ -7,6 +7,9 @@ use glam::DVec2;
 
 const NONE: u8 = u8::MAX;
 
+/// The living robots in counter-clockwise order about the object, and each one's rank in it:
+/// the paper numbers the robots R_1..R_n counter-clockwise (section 3.2), and a robot's ring
+/// neighbours are whom its closure test and control law look at.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Ring {
     order: [u8; MAX_ROBOTS],
@@ -21,6 +24,7 @@ impl Default for Ring {
 }
 
 impl Ring {
+    /// An empty ring.
     pub const fn new() -> Self {
         Self {
             order: [NONE; MAX_ROBOTS],
@@ -52,10 +56,12 @@ impl Ring {
         self.len = len;
     }
 
+    /// How many robots are in the ring.
     pub fn len(&self) -> usize {
         self.len
     }
 
+    /// Whether the ring holds no robot.
     pub fn is_empty(&self) -> bool {
         self.len == 0
     }

@@ -1,5 +1,7 @@
-//! Exact translational caging at the true orientation, for the launcher's truth monitor.
-//! Not a control-step path: it allocates.
+//! Exact translational caging at the true orientation, for the launcher's truth monitor: the
+//! object is caged when its configuration lies in a bounded component of the free space, the
+//! paper's closure configuration space C_cls (section 3.1, Fig. 3), with C-obstacles as in
+//! eq. 1. Not a control-step path: it allocates.
 //!
 //! Each robot's C-obstacle A_k ⊕ (−O_θ) is the convex hull of all vertex differences. A disc
 //! is replaced by an inscribed 48-gon, so obstacles are slightly smaller than the truth and

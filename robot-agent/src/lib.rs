@@ -11,10 +11,9 @@ use caging_core::{
     Command, ControlInput, Controller, ConvexPolygon, Kinematics, Mode, ObjectEstimate, Pose,
     RobotShape,
 };
-use caging_runtime::scenario::{Footprint, Kinematics as ScenarioKinematics};
+use caging_runtime::scenario::Footprint;
 use caging_runtime::{
-    AgentStatus, Control, DriveKind, Estimate, LoopStats, MAX_ROBOTS, OverrunAction,
-    ResolvedScenario,
+    AgentStatus, Control, Estimate, LoopStats, MAX_ROBOTS, OverrunAction, ResolvedScenario,
 };
 use glam::DVec2;
 
@@ -62,7 +61,7 @@ pub struct Agent {
     robot: usize,
     robot_count: usize,
     controller: Controller,
-    drive: DriveKind,
+    drive: Kinematics,
     staleness: Staleness,
     goal: DVec2,
     goal_tolerance: f64,
@@ -111,10 +110,7 @@ impl Agent {
             return Err(AgentError::RobotOutOfRange { robot, count });
         }
         let s = &resolved.scenario;
-        let kinematics = match s.robots.kinematics {
-            ScenarioKinematics::Holonomic => Kinematics::Holonomic,
-            ScenarioKinematics::DifferentialDrive => Kinematics::DifferentialDrive,
-        };
+        let kinematics = s.robots.kinematics;
         let controller = Controller::new(
             resolved.controller_config(),
             &resolved.object_polygon(),
@@ -126,10 +122,7 @@ impl Agent {
             robot,
             robot_count: count,
             controller,
-            drive: match kinematics {
-                Kinematics::Holonomic => DriveKind::Holonomic,
-                Kinematics::DifferentialDrive => DriveKind::DifferentialDrive,
-            },
+            drive: kinematics,
             staleness: Staleness {
                 estimate_ns: ms(s.agents.estimate_stale_ms),
                 heartbeat_ns: ms(s.agents.heartbeat_stale_ms),

@@ -179,26 +179,6 @@ impl Estimate {
     };
 }
 
-/// How world-sim reads a [`Control`] command.
-#[repr(u8)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum DriveKind {
-    /// `command.vx, command.vy` in the world frame; `omega` turns the body.
-    Holonomic = 0,
-    /// `command.vx` forward speed along the heading, `omega` turn rate; `vy` must be 0.
-    DifferentialDrive = 1,
-}
-
-impl DriveKind {
-    pub fn from_u8(value: u8) -> Option<Self> {
-        match value {
-            0 => Some(Self::Holonomic),
-            1 => Some(Self::DifferentialDrive),
-            _ => None,
-        }
-    }
-}
-
 /// Robot `robot_id`'s velocity command, answering one Estimate.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
@@ -216,7 +196,7 @@ pub struct Control {
     pub robot_id: u32,
     /// `caging_core::Mode` as u8.
     pub mode: u8,
-    /// [`DriveKind`] as u8.
+    /// [`caging_core::Kinematics`] as u8: how world-sim reads `command`.
     pub drive: u8,
     pub _reserved: [u8; 2],
     pub command: Twist2,

@@ -8,8 +8,16 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use caging_core::{ConfigError, ControllerConfig, ConvexPolygon, MAX_ROBOTS};
+/// `robots.kinematics`: the one kinematics type, caging-core's (`"holonomic"` or
+/// `"differential_drive"` in a scenario file).
+pub use caging_core::Kinematics;
+use caging_core::{
+    CageGeometry, ConfigError, ControllerConfig, ConvexPolygon, MAX_ROBOTS, RobotShape,
+};
 use glam::DVec2;
+use parry2d_f64::math::Pose as ParryPose;
+use parry2d_f64::query;
+use parry2d_f64::shape::{Ball, ConvexPolygon as ParryPolygon, Segment, Shape};
 use serde::{Deserialize, Serialize};
 
 use crate::rt_loop::{OverrunPolicy, RtConfig};
@@ -34,6 +42,66 @@ pub enum ScenarioError {
         value: String,
         reason: String,
     },
+    /// The controller's configuration (caging-core's own validation) refuses a value.
+    #[error("scenario field `{field}` = {value}: {source}")]
+    Controller {
+        field: String,
+        value: String,
+        #[source]
+        source: ConfigError,
+    },
+    /// Two bodies start inside one another deeper than the physics tolerates.
+    #[error(
+        "scenario field `{field}`: {a} and {b} overlap by {overlap_mm:.1} mm at the start, \
+         more than the {tolerance_mm} mm tolerated; move the start poses apart"
+    )]
+    StartOverlap {
+        /// The start pose that places the later of the two bodies (`robots.start`,
+        /// `robots.start.poses[i]` or `object.start`).
+        field: String,
+        a: String,
+        b: String,
+        overlap_mm: f64,
+        tolerance_mm: f64,
+    },
+}
+
+impl ScenarioError {
+    /// The scenario field the error is about, when it is about one.
+    pub fn field(&self) -> Option<&str> {
+        match self {
+            ScenarioError::Invalid { field, .. }
+            | ScenarioError::Controller { field, .. }
+            | ScenarioError::StartOverlap { field, .. } => Some(field),
+            ScenarioError::Io { .. } | ScenarioError::Parse { .. } => None,
+        }
+    }
+}
+
+/// Bodies (object, robots, walls) that start interpenetrating deeper than this (m) are a bad
+/// scenario: the physics would push them apart violently on the first step.
+pub const START_OVERLAP_TOLERANCE_M: f64 = 1.0e-3;
+
+/// Walls shorter than this (m) are degenerate segments the physics cannot use.
+pub const MIN_WALL_LENGTH_M: f64 = 1.0e-6;
+
+/// The scenario key behind a field of caging-core's [`ControllerConfig`].
+fn scenario_field(config_field: &str) -> &'static str {
+    match config_field {
+        "k1" => "controller.k1",
+        "k2" => "controller.k2",
+        "delta1" => "controller.delta1_m",
+        "delta2" => "controller.delta2_m",
+        "hysteresis" => "controller.hysteresis_m",
+        "lookahead" => "controller.lookahead_m",
+        "max_speed" => "robots.max_speed_mps",
+        "max_turn_rate" => "robots.max_turn_rate_rps",
+        "goal.x" => "goal.x",
+        "goal.y" => "goal.y",
+        "goal_tolerance" => "goal.tolerance_m",
+        // The rest are caging-core defaults, not scenario keys.
+        _ => "controller",
+    }
 }
 
 fn invalid(
@@ -95,14 +163,6 @@ pub struct GoalSpec {
     /// The object counts as at the goal within this distance (m).
     #[serde(default = "defaults::goal_tolerance")]
     pub tolerance_m: f64,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum Kinematics {
-    #[default]
-    Holonomic,
-    DifferentialDrive,
 }
 
 /// How the robots start.
@@ -491,6 +551,15 @@ impl Footprint {
     }
 }
 
+/// A body at its start pose, for the start-overlap check.
+struct StartBody<'a> {
+    name: String,
+    /// The scenario key that places it.
+    field: String,
+    pose: ParryPose,
+    shape: &'a dyn Shape,
+}
+
 /// One agent's loop timing after overrides.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct AgentTiming {
@@ -540,6 +609,106 @@ impl ResolvedScenario {
 
     pub fn robot_count(&self) -> usize {
         self.scenario.robots.count
+    }
+
+    /// The robots' footprint as caging-core's robot shape, as every agent's controller sees it.
+    pub fn robot_shape(&self) -> RobotShape {
+        match &self.robot_footprint {
+            Footprint::Disc { radius_m } => RobotShape::Disc { radius: *radius_m },
+            Footprint::Polygon { .. } => RobotShape::Polygon(
+                self.robot_footprint
+                    .polygon()
+                    .expect("validated at resolve"),
+            ),
+        }
+    }
+
+    /// Refuses start poses whose bodies (object, robots, walls) interpenetrate deeper than
+    /// [`START_OVERLAP_TOLERANCE_M`], measured as world-sim's engine measures it (parry
+    /// contacts of the same shapes at the start poses; walls are fixed, so only moving bodies
+    /// are tested against them).
+    fn check_start_overlaps(&self) -> Result<(), ScenarioError> {
+        let s = &self.scenario;
+        let polygon = |vertices: &[[f64; 2]]| {
+            let points = vertices.iter().map(|v| DVec2::new(v[0], v[1])).collect();
+            ParryPolygon::from_convex_polyline_unmodified(points)
+        };
+        let (Some(object_shape), robot_polygon) = (
+            polygon(&self.object_vertices),
+            match &self.robot_footprint {
+                Footprint::Polygon { vertices } => polygon(vertices),
+                Footprint::Disc { .. } => None,
+            },
+        ) else {
+            // Unreachable after ConvexPolygon's checks; then there is nothing to measure.
+            return Ok(());
+        };
+        let robot_ball = match &self.robot_footprint {
+            Footprint::Disc { radius_m } => Ball::new(*radius_m),
+            Footprint::Polygon { .. } => Ball::new(0.0),
+        };
+        let robot_shape: &dyn Shape = match &robot_polygon {
+            Some(p) => p,
+            None => &robot_ball,
+        };
+        let o = &s.object.start;
+        let mut bodies = vec![StartBody {
+            name: "the object".to_string(),
+            field: "object.start".to_string(),
+            pose: ParryPose::new(DVec2::new(o.x, o.y), o.theta),
+            shape: &object_shape,
+        }];
+        for (i, &[x, y, theta]) in self.robot_starts.iter().enumerate() {
+            bodies.push(StartBody {
+                name: format!("robot {i}"),
+                field: match &s.robots.start {
+                    StartSpec::Poses { .. } => format!("robots.start.poses[{i}]"),
+                    _ => "robots.start".to_string(),
+                },
+                pose: ParryPose::new(DVec2::new(x, y), theta),
+                shape: robot_shape,
+            });
+        }
+        let walls: Vec<(String, Segment)> = s
+            .world
+            .walls
+            .iter()
+            .enumerate()
+            .map(|(k, w)| {
+                let segment = Segment::new(
+                    DVec2::new(w.from[0], w.from[1]),
+                    DVec2::new(w.to[0], w.to[1]),
+                );
+                (format!("wall {k} (world.walls[{k}])"), segment)
+            })
+            .collect();
+        let identity = ParryPose::new(DVec2::ZERO, 0.0);
+        for (k, a) in bodies.iter().enumerate() {
+            let others = bodies[k + 1..]
+                .iter()
+                .map(|b| (&b.name, &b.field, &b.pose, b.shape))
+                .chain(
+                    walls
+                        .iter()
+                        .map(|(name, w)| (name, &a.field, &identity, w as &dyn Shape)),
+                );
+            for (name, field, pose, shape) in others {
+                let depth = match query::contact(&a.pose, a.shape, pose, shape, 0.0) {
+                    Ok(Some(contact)) => (-contact.dist).max(0.0),
+                    _ => 0.0,
+                };
+                if depth > START_OVERLAP_TOLERANCE_M {
+                    return Err(ScenarioError::StartOverlap {
+                        field: field.clone(),
+                        a: a.name.clone(),
+                        b: name.clone(),
+                        overlap_mm: depth * 1e3,
+                        tolerance_mm: START_OVERLAP_TOLERANCE_M * 1e3,
+                    });
+                }
+            }
+        }
+        Ok(())
     }
 
     pub fn robot_start(&self, i: usize) -> Pose2 {
@@ -645,25 +814,8 @@ impl Scenario {
         let c = &self.controller;
         positive("controller.k1", c.k1)?;
         positive("controller.k2", c.k2)?;
-        finite("controller.delta1_m", c.delta1_m)?;
-        finite("controller.delta2_m", c.delta2_m)?;
-        if c.delta1_m >= 0.0 {
-            return Err(invalid(
-                "controller.delta1_m",
-                c.delta1_m,
-                "must be negative (δ2 < δ1 < 0)",
-            ));
-        }
-        if c.delta2_m >= c.delta1_m {
-            return Err(invalid(
-                "controller.delta2_m",
-                c.delta2_m,
-                format!(
-                    "must be below controller.delta1_m = {} (δ2 < δ1 < 0)",
-                    c.delta1_m
-                ),
-            ));
-        }
+        // δ1 and δ2 (the band δ2 < δ1 < 0) and the hysteresis against them are checked by
+        // the controller's own configuration, below: the rule lives in caging-core only.
         non_negative("controller.hysteresis_m", c.hysteresis_m)?;
         positive("controller.lookahead_m", c.lookahead_m)?;
         non_negative("controller.object_omega_max_rps", c.object_omega_max_rps)?;
@@ -757,6 +909,14 @@ impl Scenario {
                 finite(&format!("world.walls[{k}].{name}[0]"), v[0])?;
                 finite(&format!("world.walls[{k}].{name}[1]"), v[1])?;
             }
+            let length = (wall.to[0] - wall.from[0]).hypot(wall.to[1] - wall.from[1]);
+            if length < MIN_WALL_LENGTH_M {
+                return Err(invalid(
+                    format!("world.walls[{k}]"),
+                    format!("{:?} to {:?}", wall.from, wall.to),
+                    format!("a wall needs a length of at least {MIN_WALL_LENGTH_M} m"),
+                ));
+            }
         }
         let latency_ticks = (p.latency_ms * w.rate_hz / 1e3).round() as u64;
 
@@ -769,24 +929,61 @@ impl Scenario {
             agent_timing,
             latency_ticks,
         };
-        // The controller's own rules (e.g. 2·k1 + k2 ≤ max speed, Proposition 4) are checked
-        // here too, so `caging check` catches them before anything starts.
-        resolved.controller_config().validate().map_err(|e| {
-            let field = match &e {
-                ConfigError::GainsExceedSpeed { .. } => {
-                    "controller.k1 / controller.k2 / robots.max_speed_mps"
-                }
-                ConfigError::Thresholds { .. } => "controller.delta2_m",
-                ConfigError::Hysteresis { .. } => "controller.hysteresis_m",
-                _ => "controller",
-            };
-            let value = match &e {
-                ConfigError::GainsExceedSpeed { sum, .. } => format!("2·k1 + k2 = {sum}"),
-                _ => format!("{:?}", self.controller),
-            };
-            invalid(field, value, e.to_string())
+        // The controller's own rules (the δ band, 2·k1 + k2 ≤ max speed for Proposition 4,
+        // ...) and the geometry every agent builds are checked here, with the controller's
+        // code, so `caging check` and the launcher catch them before anything starts.
+        resolved
+            .controller_config()
+            .validate()
+            .map_err(|e| self.controller_error(e))?;
+        CageGeometry::new(&object, resolved.robot_shape()).map_err(|e| {
+            invalid(
+                "robots.footprint",
+                format!("{:?}", robots.footprint),
+                e.to_string(),
+            )
         })?;
+        // world-sim trusts a resolved scenario: bodies must not start inside one another.
+        resolved.check_start_overlaps()?;
         Ok(resolved)
+    }
+
+    /// The scenario field behind a controller configuration error, with its value.
+    fn controller_error(&self, error: ConfigError) -> ScenarioError {
+        let (field, value) = match &error {
+            ConfigError::NonFinite { field, value }
+            | ConfigError::NotPositive { field, value }
+            | ConfigError::Negative { field, value } => {
+                (scenario_field(field).to_string(), value.to_string())
+            }
+            ConfigError::Thresholds { delta1, delta2 } => {
+                // The one that breaks the band: δ1 must be negative, then δ2 below it.
+                if *delta1 < 0.0 {
+                    ("controller.delta2_m".to_string(), delta2.to_string())
+                } else {
+                    ("controller.delta1_m".to_string(), delta1.to_string())
+                }
+            }
+            ConfigError::Hysteresis { hysteresis, .. } => (
+                "controller.hysteresis_m".to_string(),
+                hysteresis.to_string(),
+            ),
+            ConfigError::GainsExceedSpeed { sum, .. } => (
+                "controller.k1 / controller.k2 / robots.max_speed_mps".to_string(),
+                format!("2·k1 + k2 = {sum}"),
+            ),
+            // Not scenario keys: caging-core's defaults, so only a changed default gets here.
+            ConfigError::AngleMargin { value } => ("controller".to_string(), value.to_string()),
+            ConfigError::Shape(_) => (
+                "robots.footprint".to_string(),
+                format!("{:?}", self.robots.footprint),
+            ),
+        };
+        ScenarioError::Controller {
+            field,
+            value,
+            source: error,
+        }
     }
 
     fn start_poses(&self) -> Result<Vec<[f64; 3]>, ScenarioError> {
@@ -923,8 +1120,7 @@ mod tests {
 
     fn error_field(text: &str) -> String {
         match Scenario::from_toml(text, "test").and_then(|s| s.resolve().map(|_| ())) {
-            Err(ScenarioError::Invalid { field, .. }) => field,
-            Err(e) => format!("other: {e}"),
+            Err(e) => e.field().map_or(format!("other: {e}"), str::to_string),
             Ok(()) => "accepted".to_string(),
         }
     }
@@ -987,5 +1183,130 @@ mod tests {
         let text = default_with("[goal]", "[goal]\nspeed = 3");
         let err = Scenario::from_toml(&text, "test").unwrap_err();
         assert!(err.to_string().contains("speed"), "{err}");
+    }
+
+    /// `count` disc robots of radius `r` on an arc of radius 1 m about the object, neighbours
+    /// `gap` apart (negative: overlapping) along the chord.
+    fn disc_arc(count: usize, r: f64, gap: f64) -> Scenario {
+        let mut s = Scenario::builtin_default();
+        s.robots.count = count;
+        s.robots.footprint = ShapeSpec::Disc { radius_m: r };
+        let step = 2.0 * ((2.0 * r + gap) / 2.0).asin();
+        s.robots.start = StartSpec::Arc {
+            radius_m: 1.0,
+            from_deg: 0.0,
+            to_deg: (step * (count - 1) as f64).to_degrees(),
+        };
+        s
+    }
+
+    #[test]
+    fn twenty_three_disc_robots_overlapping_by_a_centimetre_are_refused_naming_the_start() {
+        let err = disc_arc(23, 0.1, -0.01).resolve().unwrap_err();
+        let ScenarioError::StartOverlap {
+            field,
+            a,
+            b,
+            overlap_mm,
+            tolerance_mm,
+        } = &err
+        else {
+            panic!("expected a start overlap, got {err}");
+        };
+        assert_eq!(field, "robots.start");
+        assert_eq!((a.as_str(), b.as_str()), ("robot 0", "robot 1"));
+        assert!((overlap_mm - 10.0).abs() < 1e-6, "{overlap_mm}");
+        assert_eq!(*tolerance_mm, 1.0);
+        let text = err.to_string();
+        for part in ["robots.start", "robot 0 and robot 1", "10.0 mm", "1 mm"] {
+            assert!(text.contains(part), "{part:?} missing from {text}");
+        }
+    }
+
+    #[test]
+    fn disc_robots_that_only_touch_resolve() {
+        let r = disc_arc(23, 0.1, 0.0).resolve().unwrap();
+        assert_eq!(r.robot_count(), 23);
+        // Within the tolerance.
+        disc_arc(23, 0.1, -0.0009).resolve().unwrap();
+    }
+
+    #[test]
+    fn a_robot_starting_inside_the_object_is_refused_naming_its_pose() {
+        let mut s = Scenario::builtin_default();
+        s.robots.start = StartSpec::Poses {
+            poses: vec![[0.0, 0.0, 0.0], [3.0, 3.0, 0.0], [3.0, -3.0, 0.0]],
+        };
+        let err = s.resolve().unwrap_err();
+        assert_eq!(err.field(), Some("robots.start.poses[0]"), "{err}");
+        assert!(err.to_string().contains("the object and robot 0"), "{err}");
+    }
+
+    #[test]
+    fn a_robot_starting_across_a_wall_is_refused_naming_the_wall() {
+        let mut s = Scenario::builtin_default();
+        s.robots.start = StartSpec::Poses {
+            poses: vec![[1.0, 0.0, 0.0], [3.0, 3.0, 0.0], [3.0, -3.0, 0.0]],
+        };
+        s.world.walls = vec![WallSpec {
+            from: [1.0, -1.0],
+            to: [1.0, 1.0],
+        }];
+        let err = s.resolve().unwrap_err();
+        assert_eq!(err.field(), Some("robots.start.poses[0]"), "{err}");
+        assert!(err.to_string().contains("wall 0"), "{err}");
+    }
+
+    #[test]
+    fn zero_length_walls_are_refused() {
+        let mut s = Scenario::builtin_default();
+        s.world.walls = vec![WallSpec {
+            from: [4.0, 4.0],
+            to: [4.0, 4.0],
+        }];
+        assert_eq!(s.resolve().unwrap_err().field(), Some("world.walls[0]"));
+    }
+
+    #[test]
+    fn the_delta_band_is_the_controllers_rule_reported_on_the_scenario_field() {
+        let err = Scenario::from_toml(&default_with("delta1_m = -0.03", "delta1_m = 0.01"), "t")
+            .unwrap()
+            .resolve()
+            .unwrap_err();
+        assert_eq!(err.field(), Some("controller.delta1_m"));
+        let ScenarioError::Controller { source, .. } = &err else {
+            panic!("expected the controller's error, got {err}");
+        };
+        assert!(matches!(source, ConfigError::Thresholds { .. }), "{source}");
+        assert_eq!(
+            error_field(&default_with("delta2_m = -0.15", "delta2_m = nan")),
+            "controller.delta2_m"
+        );
+    }
+
+    #[test]
+    fn a_polygonal_footprint_must_contain_the_robot_reference_point() {
+        let mut s = Scenario::builtin_default();
+        s.robots.footprint = ShapeSpec::Polygon {
+            vertices: vec![[0.05, -0.05], [0.15, -0.05], [0.15, 0.05], [0.05, 0.05]],
+        };
+        let err = s.resolve().unwrap_err();
+        assert_eq!(err.field(), Some("robots.footprint"), "{err}");
+    }
+
+    #[test]
+    fn the_shipped_scenarios_resolve() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
+        let mut count = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                let s = Scenario::from_file(&path).unwrap();
+                s.resolve()
+                    .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                count += 1;
+            }
+        }
+        assert!(count >= 5, "only {count} scenarios in {}", dir.display());
     }
 }

@@ -4,8 +4,9 @@
 //! magnitudes to its caller; it counts it instead (see [`crate::ports::Subscriber`]).
 
 use crate::samples::{
-    AgentStatus, Control, DriveKind, Estimate, MAX_ROBOTS, Pose2, StepAck, Twist2, WorldState,
+    AgentStatus, Control, Estimate, MAX_ROBOTS, Pose2, StepAck, Twist2, WorldState,
 };
+use caging_core::Kinematics;
 
 /// Bounds a plausible sample stays within. Magnitudes beyond them are physically absurd for a
 /// planar robot team and are treated as corruption, not as data.
@@ -164,7 +165,7 @@ impl Validate for Estimate {
 impl Validate for Control {
     fn validate(&self, limits: &Limits) -> Result<(), Rejection> {
         id_below("robot_id", self.robot_id as u64, limits.robot_count as u64)?;
-        let Some(drive) = DriveKind::from_u8(self.drive) else {
+        let Some(drive) = Kinematics::from_u8(self.drive) else {
             return Err(Rejection::OutOfRange {
                 field: "drive",
                 value: self.drive as u64,
@@ -172,7 +173,7 @@ impl Validate for Control {
             });
         };
         twist("command", &self.command, limits)?;
-        if drive == DriveKind::DifferentialDrive && self.command.vy != 0.0 {
+        if drive == Kinematics::DifferentialDrive && self.command.vy != 0.0 {
             return Err(Rejection::Absurd {
                 field: "command.vy (differential drive)",
                 value: self.command.vy,
@@ -293,7 +294,7 @@ mod tests {
     fn differential_drive_commands_cannot_move_sideways() {
         let limits = Limits::for_robots(3);
         let mut c = Control::ZERO;
-        c.drive = DriveKind::DifferentialDrive as u8;
+        c.drive = Kinematics::DifferentialDrive as u8;
         c.command.vy = 0.1;
         assert!(c.validate(&limits).is_err());
         c.command.vy = 0.0;

@@ -49,7 +49,9 @@ pub mod lockstep;
 pub mod run;
 
 use caging_runtime::samples::{Control, MAX_ROBOTS, Pose2, RobotTruth, Twist2, WorldState};
-use caging_runtime::scenario::{DeadRobotPolicy, Footprint, Kinematics, ResolvedScenario};
+use caging_runtime::scenario::{
+    DeadRobotPolicy, Footprint, Kinematics, ResolvedScenario, START_OVERLAP_TOLERANCE_M,
+};
 use rapier2d::parry;
 use rapier2d::prelude::*;
 
@@ -70,9 +72,6 @@ pub const CONTACT_FRICTION: f32 = 0.2;
 /// Rapier's length unit (m): a typical body size. Its allowed penetration is 0.005 of it.
 const LENGTH_UNIT: f32 = 0.2;
 
-/// Bodies that start overlapping by more than this (m) are a bad scenario.
-const START_OVERLAP_TOLERANCE: f64 = 1.0e-3;
-
 /// Rapier's allowed linear error (m) with our length unit: contacts may penetrate this much
 /// (plus a little solver slack) while resolved.
 pub fn engine_penetration_tolerance() -> f64 {
@@ -83,10 +82,6 @@ pub fn engine_penetration_tolerance() -> f64 {
 pub enum WorldError {
     #[error("{what} is not a usable convex polygon for the physics engine")]
     Shape { what: String },
-    #[error("world.walls[{index}] has zero length")]
-    DegenerateWall { index: usize },
-    #[error("{a} and {b} overlap by {depth_m:.4} m at the start; move the start poses apart")]
-    StartOverlap { a: String, b: String, depth_m: f64 },
     #[error("scenario has {count} robots; world-sim supports 1 to {MAX_ROBOTS}")]
     RobotCount { count: usize },
 }
@@ -364,11 +359,9 @@ impl World {
 
         if !s.world.walls.is_empty() {
             let ground = physics.insert_body(RigidBodyBuilder::fixed());
-            for (index, wall) in s.world.walls.iter().enumerate() {
+            // Zero-length walls are refused by `Scenario::resolve`.
+            for wall in &s.world.walls {
                 let (a, b) = (wall.from, wall.to);
-                if (a[0] - b[0]).hypot(a[1] - b[1]) < 1e-6 {
-                    return Err(WorldError::DegenerateWall { index });
-                }
                 physics.insert_collider(
                     ColliderBuilder::segment(v2(a[0], a[1]), v2(b[0], b[1]))
                         .friction(CONTACT_FRICTION)
@@ -412,46 +405,14 @@ impl World {
             dt_ns: (dt * 1e9).round() as u64,
             tick: 0,
         };
-        world.check_start_overlaps()?;
-        Ok(world)
-    }
-
-    fn check_start_overlaps(&self) -> Result<(), WorldError> {
-        let mut colliders: Vec<(String, ColliderHandle)> =
-            vec![("the object".to_string(), self.object_collider)];
-        colliders.extend(
-            self.robots
-                .iter()
-                .enumerate()
-                .map(|(i, r)| (format!("robot {i}"), r.collider)),
+        // `Scenario::resolve` refused start poses that overlap (the engine measures in f32:
+        // a little slack on top of the tolerance).
+        debug_assert!(
+            world.max_penetration() <= START_OVERLAP_TOLERANCE_M + 1e-5,
+            "bodies overlap at the start by {} m: the scenario was not resolved",
+            world.max_penetration()
         );
-        let walls = self
-            .physics
-            .colliders
-            .iter()
-            .filter(|(_, c)| {
-                c.parent()
-                    .is_some_and(|p| self.physics.bodies[p].is_fixed())
-            })
-            .map(|(h, _)| h);
-        let walls: Vec<ColliderHandle> = walls.collect();
-        for (k, (a, ha)) in colliders.iter().enumerate() {
-            let others = colliders[k + 1..]
-                .iter()
-                .map(|(b, hb)| (b.clone(), *hb))
-                .chain(walls.iter().map(|h| ("a wall".to_string(), *h)));
-            for (b, hb) in others {
-                let depth = self.penetration_depth(*ha, hb);
-                if depth > START_OVERLAP_TOLERANCE {
-                    return Err(WorldError::StartOverlap {
-                        a: a.clone(),
-                        b,
-                        depth_m: depth,
-                    });
-                }
-            }
-        }
-        Ok(())
+        Ok(world)
     }
 
     /// How deep two colliders interpenetrate (m), 0 when apart.
@@ -515,10 +476,7 @@ impl World {
     /// For a differential-drive robot `command.vy` is ignored.
     pub fn apply_command(&mut self, robot: usize, cmd: &Control) -> CommandOutcome {
         let tick = self.tick;
-        let expected = match self.kinematics {
-            Kinematics::Holonomic => 0,
-            Kinematics::DifferentialDrive => 1,
-        };
+        let expected = self.kinematics as u8;
         let Some(r) = self.robots.get_mut(robot) else {
             return CommandOutcome::UnknownRobot;
         };

@@ -3,9 +3,11 @@
 
 mod common;
 
-use caging_runtime::scenario::{DeadRobotPolicy, Kinematics, ShapeSpec, WallSpec};
+use caging_runtime::scenario::{
+    DeadRobotPolicy, Kinematics, Scenario, ScenarioError, ShapeSpec, StartSpec, WallSpec,
+};
 use common::{PARKED, control, scenario, speed, state_bits};
-use world_sim::{CommandOutcome, World, WorldError, engine_penetration_tolerance};
+use world_sim::{CommandOutcome, World, engine_penetration_tolerance};
 
 const H: Kinematics = Kinematics::Holonomic;
 const DD: Kinematics = Kinematics::DifferentialDrive;
@@ -487,10 +489,14 @@ fn disc_robots_work_too() {
 
 #[test]
 fn overlapping_starts_are_a_bad_scenario() {
-    let r = scenario(&[[0.0, 0.0, 0.0], PARKED[0], PARKED[1]], |_| {});
+    // Refused when the scenario is resolved, before any World exists.
+    let mut s = Scenario::builtin_default();
+    s.robots.start = StartSpec::Poses {
+        poses: vec![[0.0, 0.0, 0.0], PARKED[0], PARKED[1]],
+    };
     assert!(matches!(
-        World::new(&r),
-        Err(WorldError::StartOverlap { .. })
+        s.resolve(),
+        Err(ScenarioError::StartOverlap { .. })
     ));
 }
 

@@ -1,7 +1,7 @@
 //! Scenario helpers shared by the integration tests.
 #![allow(dead_code)]
 
-use caging_runtime::samples::{Control, DriveKind, Twist2, WorldState};
+use caging_runtime::samples::{Control, Twist2, WorldState};
 use caging_runtime::scenario::{Kinematics, ResolvedScenario, Scenario, StartSpec};
 
 /// The built-in default with explicit robot start poses, then `edit` applied.
@@ -21,10 +21,7 @@ pub const PARKED: [[f64; 3]; 2] = [[3.0, 3.0, 0.0], [3.0, -3.0, 0.0]];
 pub fn control(robot: u32, kinematics: Kinematics, vx: f64, vy: f64, omega: f64) -> Control {
     let mut c = Control::ZERO;
     c.robot_id = robot;
-    c.drive = match kinematics {
-        Kinematics::Holonomic => DriveKind::Holonomic as u8,
-        Kinematics::DifferentialDrive => DriveKind::DifferentialDrive as u8,
-    };
+    c.drive = kinematics as u8;
     c.command = Twist2 { vx, vy, omega };
     c
 }
