@@ -2,7 +2,6 @@
 //! per robot as one process group, supervises and records the run, injects faults on request,
 //! and writes the report, trace and plots (docs/architecture.md, section 7).
 
-pub mod bench;
 pub mod exit_code;
 pub mod faults;
 pub mod gate;

@@ -9,13 +9,9 @@ pub mod cli;
 
 pub mod process;
 
-use caging_core::{
-    Command, ControlInput, Controller, ConvexPolygon, Kinematics, Mode, ObjectEstimate, Pose,
-    RobotShape,
-};
-use caging_runtime::scenario::{Footprint, Kinematics as ScenarioKinematics};
+use caging_core::{Command, ControlInput, Controller, Kinematics, Mode, ObjectEstimate, Pose};
 use caging_runtime::{
-    AgentStatus, Control, CycleContext, DriveKind, Estimate, LoopStats, MAX_ROBOTS, OverrunAction,
+    AgentStatus, Control, CycleContext, Estimate, LoopStats, MAX_ROBOTS, OverrunAction,
     ResolvedScenario, Task,
 };
 use glam::DVec2;
@@ -144,7 +140,7 @@ pub struct Agent {
     robot: usize,
     robot_count: usize,
     controller: Controller,
-    drive: DriveKind,
+    drive: Kinematics,
     staleness: Staleness,
     goal: DVec2,
     goal_tolerance: f64,
@@ -175,17 +171,6 @@ pub const LOST_TIMEOUT_NS: u64 = 20_000_000_000;
 /// teammate's closure claim was made after it, too, had noticed the loss.
 pub const LOST_MIN_HOLD_NS: u64 = 300_000_000;
 
-/// The robot shape the closure test uses for the scenario's footprint.
-pub fn robot_shape(resolved: &ResolvedScenario) -> RobotShape {
-    match &resolved.robot_footprint {
-        Footprint::Disc { radius_m } => RobotShape::Disc { radius: *radius_m },
-        Footprint::Polygon { vertices } => RobotShape::Polygon(
-            ConvexPolygon::new(vertices.iter().map(|v| DVec2::new(v[0], v[1])).collect())
-                .expect("validated when the scenario was resolved"),
-        ),
-    }
-}
-
 impl Agent {
     pub fn new(resolved: &ResolvedScenario, robot: usize, now_ns: u64) -> Result<Self, AgentError> {
         let count = resolved.robot_count();
@@ -193,14 +178,11 @@ impl Agent {
             return Err(AgentError::RobotOutOfRange { robot, count });
         }
         let s = &resolved.scenario;
-        let kinematics = match s.robots.kinematics {
-            ScenarioKinematics::Holonomic => Kinematics::Holonomic,
-            ScenarioKinematics::DifferentialDrive => Kinematics::DifferentialDrive,
-        };
+        let kinematics = s.robots.kinematics;
         let controller = Controller::new(
             resolved.controller_config(),
             &resolved.object_polygon(),
-            robot_shape(resolved),
+            resolved.robot_shape(),
             kinematics,
         )?;
         let ms = |v: f64| (v * 1e6) as u64;
@@ -208,10 +190,7 @@ impl Agent {
             robot,
             robot_count: count,
             controller,
-            drive: match kinematics {
-                Kinematics::Holonomic => DriveKind::Holonomic,
-                Kinematics::DifferentialDrive => DriveKind::DifferentialDrive,
-            },
+            drive: kinematics,
             staleness: Staleness {
                 estimate_ns: ms(s.agents.estimate_stale_ms),
                 heartbeat_ns: ms(s.agents.heartbeat_stale_ms),
