@@ -4,7 +4,6 @@
 
 pub mod exit_code;
 pub mod faults;
-pub mod gate;
 pub mod group;
 pub mod monitor;
 pub mod observation;

@@ -9,15 +9,15 @@ use anyhow::Context;
 use caging_core::Mode;
 use caging_runtime::clock::monotonic_ns;
 use caging_runtime::liveliness::{self, clean_stale_runs};
+use caging_runtime::lockstep::{self, Follower, Role};
 use caging_runtime::ports::Sample;
 use caging_runtime::stats::{AgentStats, WorldSimStats, read_stats};
 use caging_runtime::{
     AgentStatus, Control, Estimate, IpcNode, Limits, ResolvedScenario, RunNamespace, Subscriber,
-    Topic, WorldState, create_node, lockstep, shutdown,
+    Topic, WorldState, create_node, shutdown,
 };
 
 use crate::faults::{FaultSchedule, FaultSpec, Injection};
-use crate::gate::GateSync;
 use crate::group::{GroupPlan, agent_stats_path, running_agents, world_sim_stats_path};
 use crate::monitor::{Monitor, monitor_every};
 use crate::observation::{Look, Observation, RunEnd};
@@ -91,7 +91,8 @@ fn prepare_folder(out: &Path, resolved: &ResolvedScenario) -> Result<(), RunErro
 
 /// The launcher's subscribers (fields drop in this order, the node last).
 struct Ports {
-    gate: Option<GateSync>,
+    /// Lockstep: the launcher follows world-sim's gates (docs/architecture.md, section 3).
+    gate: Option<Follower>,
     estimates: Vec<Subscriber<Estimate>>,
     controls: Vec<Subscriber<Control>>,
     status: Subscriber<AgentStatus>,
@@ -101,14 +102,25 @@ struct Ports {
 }
 
 impl Ports {
-    fn open(namespace: &RunNamespace, robots: usize, lockstep: bool) -> anyhow::Result<Self> {
+    fn open(
+        namespace: &RunNamespace,
+        robots: usize,
+        lockstep: bool,
+        rate_hz: f64,
+    ) -> anyhow::Result<Self> {
         let limits = Limits::for_robots(robots as u32);
         let node = create_node(namespace, "caging-launcher")?;
         let world = Subscriber::create_recording(&node, namespace, Topic::WorldState, limits)?;
         let status = Subscriber::create_recording(&node, namespace, Topic::Status, limits)?;
         let controls = per_robot(&node, namespace, robots, limits, Topic::Control)?;
         let gate = if lockstep {
-            Some(GateSync::open(&node, namespace, limits)?)
+            Some(Follower::open(
+                &node,
+                namespace,
+                Role::Launcher,
+                rate_hz,
+                limits,
+            )?)
         } else {
             None
         };
@@ -189,7 +201,12 @@ impl<'a> Live<'a> {
         let lockstep = options.mode == RunMode::Lockstep;
         let namespace = RunNamespace::new(&RunNamespace::generate_run_id())?;
         let run_id = namespace.run_id().to_string();
-        let ports = Ports::open(&namespace, resolved.robot_count(), lockstep)?;
+        let ports = Ports::open(
+            &namespace,
+            resolved.robot_count(),
+            lockstep,
+            resolved.scenario.world.rate_hz,
+        )?;
         let supervisor = GroupPlan {
             launcher: std::env::current_exe()
                 .context("cannot find the launcher's own executable")?,
@@ -249,16 +266,16 @@ impl<'a> Live<'a> {
                 std::thread::sleep(Duration::from_millis(2));
                 None
             }
-            Some(sync) => sync.next_gate()?,
+            Some(follower) => follower.poll(Duration::from_millis(2))?,
         };
         let look = !self.lockstep() || gate.is_some();
-        match gate {
-            Some(tick) => {
-                self.now_ns = lockstep::tick_ns(tick, self.options.resolved.scenario.world.rate_hz);
+        match (&self.ports.gate, &gate) {
+            (Some(follower), Some(trigger)) => {
+                self.now_ns = follower.now_ns(trigger);
                 self.elapsed_s = self.now_ns as f64 / 1e9;
             }
-            None if self.lockstep() => {}
-            None => {
+            _ if self.lockstep() => {}
+            _ => {
                 self.now_ns = monotonic_ns();
                 self.elapsed_s = self.start.elapsed().as_secs_f64();
             }
@@ -275,8 +292,8 @@ impl<'a> Live<'a> {
                 },
             })?;
         }
-        if let (Some(sync), Some(tick)) = (&self.ports.gate, gate) {
-            sync.release(tick)?;
+        if let (Some(follower), Some(trigger)) = (&self.ports.gate, &gate) {
+            follower.ack(trigger)?;
         }
         let unexpected_death = self.handle_exits();
         let outcome = decide(&self.facts(&running, unexpected_death));
