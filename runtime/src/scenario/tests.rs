@@ -1,0 +1,193 @@
+use super::*;
+
+fn error_field(text: &str) -> String {
+    match Scenario::from_toml(text, "test").and_then(|s| s.resolve().map(|_| ())) {
+        Err(e) => e.field().map_or(format!("other: {e}"), str::to_string),
+        Ok(()) => "accepted".to_string(),
+    }
+}
+
+fn default_with(find: &str, replace: &str) -> String {
+    assert!(
+        DEFAULT_SCENARIO_TOML.contains(find),
+        "{find} not in default"
+    );
+    DEFAULT_SCENARIO_TOML.replacen(find, replace, 1)
+}
+
+#[test]
+fn the_default_scenario_resolves() {
+    let r = Scenario::builtin_default().resolve().unwrap();
+    assert_eq!(r.robot_count(), 3);
+    assert_eq!(r.object_vertices.len(), 3);
+    assert_eq!(r.robot_footprint_vertices.len(), 4);
+    assert_eq!(r.robot_starts.len(), 3);
+    assert_eq!(r.latency_ticks, 10);
+}
+
+#[test]
+fn resolved_scenarios_round_trip_through_toml() {
+    let s = Scenario::builtin_default();
+    assert_eq!(Scenario::from_toml(&s.to_toml(), "round trip").unwrap(), s);
+}
+
+#[test]
+fn bad_values_name_their_field() {
+    assert_eq!(
+        error_field(&default_with("count = 3", "count = 2")),
+        "robots.count"
+    );
+    assert_eq!(
+        error_field(&default_with("delta2_m = -0.15", "delta2_m = -0.01")),
+        "controller.delta2_m"
+    );
+    assert_eq!(
+        error_field(&default_with("budget_ms = 1.0", "budget_ms = 9.0")),
+        "agents.budget_ms"
+    );
+    assert_eq!(
+        error_field(&default_with("k1 = 0.12", "k1 = nan")),
+        "controller.k1"
+    );
+}
+
+#[test]
+fn non_convex_objects_are_rejected() {
+    let text = default_with(
+        "shape = { kind = \"regular\", sides = 3, circumradius_m = 0.3 }",
+        "shape = { kind = \"polygon\", vertices = [[0, 0], [1, 0], [0.2, 0.2], [0, 1]] }",
+    );
+    assert_eq!(error_field(&text), "object.shape");
+}
+
+#[test]
+fn unknown_keys_are_rejected() {
+    let text = default_with("[goal]", "[goal]\nspeed = 3");
+    let err = Scenario::from_toml(&text, "test").unwrap_err();
+    assert!(err.to_string().contains("speed"), "{err}");
+}
+
+/// `count` disc robots of radius `r` on an arc of radius 1 m about the object, neighbours
+/// `gap` apart (negative: overlapping) along the chord.
+fn disc_arc(count: usize, r: f64, gap: f64) -> Scenario {
+    let mut s = Scenario::builtin_default();
+    s.robots.count = count;
+    s.robots.footprint = ShapeSpec::Disc { radius_m: r };
+    let step = 2.0 * ((2.0 * r + gap) / 2.0).asin();
+    s.robots.start = StartSpec::Arc {
+        radius_m: 1.0,
+        from_deg: 0.0,
+        to_deg: (step * (count - 1) as f64).to_degrees(),
+    };
+    s
+}
+
+#[test]
+fn twenty_three_disc_robots_overlapping_by_a_centimetre_are_refused_naming_the_start() {
+    let err = disc_arc(23, 0.1, -0.01).resolve().unwrap_err();
+    let ScenarioError::StartOverlap {
+        field,
+        a,
+        b,
+        overlap_mm,
+        tolerance_mm,
+    } = &err
+    else {
+        panic!("expected a start overlap, got {err}");
+    };
+    assert_eq!(field, "robots.start");
+    assert_eq!((a.as_str(), b.as_str()), ("robot 0", "robot 1"));
+    assert!((overlap_mm - 10.0).abs() < 1e-6, "{overlap_mm}");
+    assert_eq!(*tolerance_mm, 1.0);
+    let text = err.to_string();
+    for part in ["robots.start", "robot 0 and robot 1", "10.0 mm", "1 mm"] {
+        assert!(text.contains(part), "{part:?} missing from {text}");
+    }
+}
+
+#[test]
+fn disc_robots_that_only_touch_resolve() {
+    let r = disc_arc(23, 0.1, 0.0).resolve().unwrap();
+    assert_eq!(r.robot_count(), 23);
+    // Within the tolerance.
+    disc_arc(23, 0.1, -0.0009).resolve().unwrap();
+}
+
+#[test]
+fn a_robot_starting_inside_the_object_is_refused_naming_its_pose() {
+    let mut s = Scenario::builtin_default();
+    s.robots.start = StartSpec::Poses {
+        poses: vec![[0.0, 0.0, 0.0], [3.0, 3.0, 0.0], [3.0, -3.0, 0.0]],
+    };
+    let err = s.resolve().unwrap_err();
+    assert_eq!(err.field(), Some("robots.start.poses[0]"), "{err}");
+    assert!(err.to_string().contains("the object and robot 0"), "{err}");
+}
+
+#[test]
+fn a_robot_starting_across_a_wall_is_refused_naming_the_wall() {
+    let mut s = Scenario::builtin_default();
+    s.robots.start = StartSpec::Poses {
+        poses: vec![[1.0, 0.0, 0.0], [3.0, 3.0, 0.0], [3.0, -3.0, 0.0]],
+    };
+    s.world.walls = vec![WallSpec {
+        from: [1.0, -1.0],
+        to: [1.0, 1.0],
+    }];
+    let err = s.resolve().unwrap_err();
+    assert_eq!(err.field(), Some("robots.start.poses[0]"), "{err}");
+    assert!(err.to_string().contains("wall 0"), "{err}");
+}
+
+#[test]
+fn zero_length_walls_are_refused() {
+    let mut s = Scenario::builtin_default();
+    s.world.walls = vec![WallSpec {
+        from: [4.0, 4.0],
+        to: [4.0, 4.0],
+    }];
+    assert_eq!(s.resolve().unwrap_err().field(), Some("world.walls[0]"));
+}
+
+#[test]
+fn the_delta_band_is_the_controllers_rule_reported_on_the_scenario_field() {
+    let err = Scenario::from_toml(&default_with("delta1_m = -0.03", "delta1_m = 0.01"), "t")
+        .unwrap()
+        .resolve()
+        .unwrap_err();
+    assert_eq!(err.field(), Some("controller.delta1_m"));
+    let ScenarioError::Controller { source, .. } = &err else {
+        panic!("expected the controller's error, got {err}");
+    };
+    assert!(matches!(source, ConfigError::Thresholds { .. }), "{source}");
+    assert_eq!(
+        error_field(&default_with("delta2_m = -0.15", "delta2_m = nan")),
+        "controller.delta2_m"
+    );
+}
+
+#[test]
+fn a_polygonal_footprint_must_contain_the_robot_reference_point() {
+    let mut s = Scenario::builtin_default();
+    s.robots.footprint = ShapeSpec::Polygon {
+        vertices: vec![[0.05, -0.05], [0.15, -0.05], [0.15, 0.05], [0.05, 0.05]],
+    };
+    let err = s.resolve().unwrap_err();
+    assert_eq!(err.field(), Some("robots.footprint"), "{err}");
+}
+
+#[test]
+fn the_shipped_scenarios_resolve() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
+    let mut count = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            let s = Scenario::from_file(&path).unwrap();
+            s.resolve()
+                .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            count += 1;
+        }
+    }
+    assert!(count >= 5, "only {count} scenarios in {}", dir.display());
+}

@@ -1,0 +1,322 @@
+use super::*;
+use crate::observation::Look;
+use caging_runtime::{Pose2, Scenario};
+
+/// The built-in scenario (a triangle, 1 kHz world: truth checked every 10th tick) with
+/// `robots` robots.
+fn scenario(robots: usize) -> ResolvedScenario {
+    let mut s = Scenario::builtin_default();
+    s.robots.count = robots;
+    s.resolve().expect("the built-in scenario resolves")
+}
+
+/// Robots 0..3 facing the triangle's edge midpoints from outside, touching them: caged.
+/// Any further robot stands far off.
+fn world(resolved: &ResolvedScenario, tick: u64, caged: bool) -> WorldState {
+    let v: Vec<DVec2> = resolved
+        .object_vertices
+        .iter()
+        .map(|p| DVec2::new(p[0], p[1]))
+        .collect();
+    let half_length = resolved
+        .robot_footprint_vertices
+        .iter()
+        .map(|p| p[0])
+        .fold(0.0, f64::max);
+    let mut w = WorldState::ZERO;
+    w.tick = tick;
+    w.sim_time_ns = tick * 1_000_000;
+    w.robot_count = resolved.robot_count() as u32;
+    for (i, r) in w.robots.iter_mut().take(resolved.robot_count()).enumerate() {
+        let position = if i < 3 {
+            let mid = (v[i] + v[(i + 1) % v.len()]) / 2.0;
+            let out = mid.normalize();
+            // An uncaged world: robot 0 steps 1 m back from its edge.
+            let back = if caged || i != 0 { 0.0 } else { 1.0 };
+            mid + out * (half_length + back)
+        } else {
+            DVec2::new(5.0 + i as f64, 5.0)
+        };
+        let facing = (-position).to_angle();
+        r.pose = Pose2::new(position.x, position.y, facing);
+        r.alive = 1;
+        r.present = 1;
+    }
+    w
+}
+
+/// Robot `i`'s status at `stamp_ns`, claiming closure or not; its ring neighbours are
+/// i ± 1 among `n`, and it counts every teammate alive.
+fn status(i: usize, n: usize, stamp_ns: u64, claims: bool) -> AgentStatus {
+    let mut s = AgentStatus::ZERO;
+    s.robot_id = i as u32;
+    s.stamp_ns = stamp_ns;
+    s.mode = Mode::MaintainClosure as u8;
+    s.closure_claimed = u8::from(claims);
+    s.inputs_valid = 1;
+    s.left_neighbour = ((i + n - 1) % n) as i32;
+    s.right_neighbour = ((i + 1) % n) as i32;
+    s.alive_view[..n].fill(1);
+    s
+}
+
+/// A monitored tick's look: the world, then the statuses, then the end.
+fn look(monitor: &mut Monitor, world: WorldState, statuses: &[AgentStatus], running: &[bool]) {
+    let now_ns = world.sim_time_ns;
+    monitor.observe(&Observation::Look {
+        now_ns,
+        look: Look::Begin { now_ns },
+    });
+    monitor.observe(&Observation::World(Box::new(world)));
+    for s in statuses {
+        monitor.observe(&Observation::Status(*s));
+    }
+    monitor.observe(&Observation::Look {
+        now_ns,
+        look: Look::End {
+            running: running.to_vec(),
+        },
+    });
+}
+
+fn end(mode: RunMode) -> RunEnd {
+    RunEnd {
+        outcome: Outcome::Timeout,
+        reason: "time limit reached".to_string(),
+        run_id: "test".to_string(),
+        mode,
+        wall_time_s: 1.0,
+        processes: Vec::new(),
+        leftover_shm: Vec::new(),
+    }
+}
+
+fn report(monitor: &Monitor, resolved: &ResolvedScenario) -> Report {
+    monitor
+        .report(resolved, &end(RunMode::Lockstep), &[], None)
+        .expect("report")
+}
+
+#[test]
+fn robots_on_every_edge_cage_the_object_and_the_verdicts_are_counted() {
+    let resolved = scenario(3);
+    let mut monitor = Monitor::new(&resolved, &[], RunMode::Lockstep);
+    let all = [true; 3];
+    look(&mut monitor, world(&resolved, 0, true), &[], &all);
+    look(&mut monitor, world(&resolved, 10, false), &[], &all);
+    look(&mut monitor, world(&resolved, 20, true), &[], &all);
+    // Not a monitored tick: the trace skips it.
+    look(&mut monitor, world(&resolved, 25, true), &[], &all);
+    let caged: Vec<bool> = monitor.trace().iter().map(|r| r.caged).collect();
+    assert_eq!(caged, [true, false, true]);
+    let r = report(&monitor, &resolved);
+    assert_eq!(r.closure.monitored_ticks, 3);
+    assert_eq!(r.closure.true_fraction, 2.0 / 3.0);
+    assert_eq!(r.closure.claimed_fraction, 0.0);
+    assert_eq!(r.closure.first_established_s, None);
+    assert_eq!(r.closure.soundness_violations, 0);
+}
+
+#[test]
+fn a_team_claiming_closure_while_the_object_is_free_is_a_soundness_violation() {
+    let resolved = scenario(3);
+    let mut monitor = Monitor::new(&resolved, &[], RunMode::Lockstep);
+    let all = [true; 3];
+    let claims = |stamp| {
+        (0..3)
+            .map(|i| status(i, 3, stamp, true))
+            .collect::<Vec<_>>()
+    };
+    look(
+        &mut monitor,
+        world(&resolved, 100, true),
+        &claims(100),
+        &all,
+    );
+    look(
+        &mut monitor,
+        world(&resolved, 110, false),
+        &claims(110),
+        &all,
+    );
+    look(
+        &mut monitor,
+        world(&resolved, 120, false),
+        &claims(120),
+        &all,
+    );
+    let r = report(&monitor, &resolved);
+    assert_eq!(r.closure.first_established_s, Some(0.1));
+    assert_eq!(r.closure.soundness_violations, 2);
+    assert_eq!(r.closure.violation_times_s, [0.11, 0.12]);
+    assert_eq!(r.closure.claimed_fraction, 1.0);
+    // Uncaged since the first free tick after closure.
+    assert_eq!(monitor.uncaged_since_s(), Some(0.11));
+    // A robot that does not run does not count in the team's claim.
+    let mut later = Monitor::new(&resolved, &[], RunMode::Lockstep);
+    look(
+        &mut later,
+        world(&resolved, 100, false),
+        &claims(100),
+        &[true, true, false],
+    );
+    assert_eq!(report(&later, &resolved).closure.soundness_violations, 0);
+}
+
+#[test]
+fn the_goal_is_reached_at_the_first_monitored_tick_at_the_goal() {
+    let resolved = scenario(3);
+    let mut monitor = Monitor::new(&resolved, &[], RunMode::Lockstep);
+    let all = [true; 3];
+    look(&mut monitor, world(&resolved, 40, true), &[], &all);
+    assert_eq!(monitor.goal_reached(), None);
+    let mut at_goal = world(&resolved, 50, true);
+    at_goal.object_at_goal = 1;
+    look(&mut monitor, at_goal, &[], &all);
+    let mut later = at_goal;
+    later.tick = 60;
+    later.sim_time_ns = 60_000_000;
+    look(&mut monitor, later, &[], &all);
+    assert_eq!(monitor.goal_reached(), Some(0.05));
+    assert_eq!(report(&monitor, &resolved).time_to_goal_s, Some(0.05));
+}
+
+/// Four robots: 0, 1 and 2 cage the object, robot 3 stands off; it is to be killed at
+/// 1 s.
+fn robot_3_killed_at_1_s() -> (ResolvedScenario, Monitor) {
+    let resolved = scenario(4);
+    let kill = FaultSpec {
+        kind: FaultKind::Kill,
+        target: "robot-3".to_string(),
+        at_s: 1.0,
+        duration_s: None,
+    };
+    let monitor = Monitor::new(&resolved, &[kill], RunMode::Lockstep);
+    (resolved, monitor)
+}
+
+#[test]
+fn a_killed_agent_is_detected_when_its_neighbours_statuses_drop_it_and_recaged_later() {
+    let (resolved, mut monitor) = robot_3_killed_at_1_s();
+    let all = [true; 4];
+    let before: Vec<AgentStatus> = (0..4).map(|i| status(i, 4, 990_000_000, false)).collect();
+    look(&mut monitor, world(&resolved, 990, true), &before, &all);
+
+    let survivors = [true, true, true, false];
+    let now_ns = 1_000_000_000;
+    monitor.observe(&Observation::Look {
+        now_ns,
+        look: Look::Begin { now_ns },
+    });
+    monitor.observe(&Observation::Look {
+        now_ns,
+        look: Look::FaultInjected {
+            fault: 0,
+            target: "robot-3".to_string(),
+            running: survivors.to_vec(),
+        },
+    });
+    monitor.observe(&Observation::Look {
+        now_ns,
+        look: Look::End {
+            running: survivors.to_vec(),
+        },
+    });
+    assert!(!monitor.all_detected("robot-3"));
+
+    // Robot 0 (robot 3's right neighbour) drops it after 30 ms, robot 2 (its left) after
+    // 70 ms; robot 1 is no observer.
+    let dropped = |i: usize, stamp_ns: u64| {
+        let mut s = status(i, 4, stamp_ns, false);
+        s.alive_view[3] = 0;
+        s
+    };
+    look(
+        &mut monitor,
+        world(&resolved, 1030, true),
+        &[dropped(0, 1_030_000_000)],
+        &survivors,
+    );
+    assert!(!monitor.all_detected("robot-3"));
+    look(
+        &mut monitor,
+        world(&resolved, 1070, true),
+        &[dropped(2, 1_070_000_000)],
+        &survivors,
+    );
+    assert!(monitor.all_detected("robot-3"));
+
+    // The three survivors claim closure again at 1.5 s.
+    let mut claims: Vec<AgentStatus> = (0..3)
+        .map(|i| {
+            let mut s = dropped(i, 1_500_000_000);
+            s.closure_claimed = 1;
+            s
+        })
+        .collect();
+    claims[1].alive_view[3] = 0;
+    look(
+        &mut monitor,
+        world(&resolved, 1500, true),
+        &claims,
+        &survivors,
+    );
+
+    let r = report(&monitor, &resolved);
+    let f = &r.faults[0];
+    assert_eq!(f.detected_after_ms, Some(70.0));
+    assert_eq!(f.recaged_after_s, Some(0.5));
+    assert!(f.caged_throughout);
+    assert_eq!(f.object_moved_before_recaged_m, Some(0.0));
+}
+
+#[test]
+fn a_fault_never_shown_by_every_observer_has_no_detection_time() {
+    let (resolved, mut monitor) = robot_3_killed_at_1_s();
+    let before: Vec<AgentStatus> = (0..4).map(|i| status(i, 4, 990_000_000, false)).collect();
+    look(
+        &mut monitor,
+        world(&resolved, 990, true),
+        &before,
+        &[true; 4],
+    );
+    let survivors = [true, true, true, false];
+    monitor.observe(&Observation::Look {
+        now_ns: 1_000_000_000,
+        look: Look::FaultInjected {
+            fault: 0,
+            target: "robot-3".to_string(),
+            running: survivors.to_vec(),
+        },
+    });
+    // A status stamped before the injection does not count as showing it.
+    let mut early = status(0, 4, 999_000_000, false);
+    early.alive_view[3] = 0;
+    look(
+        &mut monitor,
+        world(&resolved, 1000, true),
+        &[early],
+        &survivors,
+    );
+    let r = report(&monitor, &resolved);
+    assert_eq!(r.faults[0].detected_after_ms, None);
+    assert_eq!(r.faults[0].recaged_after_s, None);
+}
+
+#[test]
+fn control_latency_is_measured_in_realtime_only() {
+    let resolved = scenario(3);
+    let mut control = Control::ZERO;
+    control.truth_stamp_ns = 1_000_000;
+    control.mode = Mode::MaintainClosure as u8;
+    for (mode, samples) in [(RunMode::Realtime, 1), (RunMode::Lockstep, 0)] {
+        let mut monitor = Monitor::new(&resolved, &[], mode);
+        monitor.observe(&Observation::Look {
+            now_ns: 1_500_000,
+            look: Look::Begin { now_ns: 1_500_000 },
+        });
+        monitor.observe(&Observation::Control(control));
+        let r = monitor.report(&resolved, &end(mode), &[], None).unwrap();
+        assert_eq!(r.latency.samples, samples, "{mode:?}");
+    }
+}
