@@ -1,8 +1,10 @@
 //! The runtime every caging process uses: the fixed-layout samples, the run's iceoryx2
 //! namespace and typed ports with validation on receipt, liveliness and cleanup, the scenario
-//! model, the hard real-time loop, and the task abstraction with its two drivers (realtime
-//! and lockstep) and the dead-node scanner.
+//! model, the hard real-time loop, the task abstraction with its two drivers (realtime and
+//! lockstep), the dead-node scanner, and the counting allocator that proves the loops allocate
+//! nothing.
 
+pub mod alloc_count;
 pub mod clock;
 pub mod driver;
 pub mod liveliness;

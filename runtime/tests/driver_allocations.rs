@@ -2,58 +2,20 @@
 //! loop thread, from one process step to another 1000 cycles later, so wake-up, receive,
 //! process, publish, loop timing and telemetry are all inside the window.
 //!
-//! A file of its own with a single test: nothing else runs in the process while it counts.
+//! A file of its own with a single test: nothing else runs in the process while it counts
+//! ([`caging_runtime::alloc_count`], on the loop thread only).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::time::Duration;
 
+use caging_runtime::alloc_count::{
+    Allocations, CountingAllocator, Window, assert_counter_sees_allocations, is_counting,
+};
 use caging_runtime::driver::{Driver, Exit, LoopConfig};
 use caging_runtime::watch::NoPeers;
 use caging_runtime::{
     CycleContext, Limits, PublishError, Publisher, ReceiveError, RtConfig, RunNamespace,
     Subscriber, Task, TaskPorts, Topic, Wired, WorldState, create_node, liveliness,
 };
-
-struct CountingAllocator;
-
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn note() {
-    // try_with: the thread-locals may be gone while a thread is torn down.
-    let _ = COUNTING.try_with(|counting| {
-        if counting.get() {
-            let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
-        }
-    });
-}
-
-// SAFETY: forwards to the system allocator unchanged; only counts calls, in const-initialised
-// thread-locals that never allocate.
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note();
-        // SAFETY: same layout contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note();
-        // SAFETY: same layout contract as the caller's.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: ptr came from System with this layout.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
 
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;
@@ -63,6 +25,8 @@ struct EchoTask {
     cycle: u64,
     count_from: u64,
     count_to: u64,
+    window: Option<Window>,
+    counted: Option<Allocations>,
 }
 
 impl Task for EchoTask {
@@ -71,11 +35,10 @@ impl Task for EchoTask {
 
     fn process(&mut self, _cx: &CycleContext, input: &Option<WorldState>, out: &mut WorldState) {
         if self.cycle == self.count_from {
-            ALLOCATIONS.with(|a| a.set(0));
-            COUNTING.with(|c| c.set(true));
+            self.window = Some(Window::open());
         }
         if self.cycle == self.count_to {
-            COUNTING.with(|c| c.set(false));
+            self.counted = self.window.take().map(Window::close);
         }
         out.tick = self.cycle;
         if let Some(state) = input {
@@ -105,7 +68,7 @@ impl TaskPorts<EchoTask> for EchoPorts {
 
     fn send(&mut self, cx: &CycleContext, out: &mut WorldState) -> Result<(), PublishError> {
         out.truth_stamp_ns = cx.stamp_ns();
-        if COUNTING.with(|c| c.get()) {
+        if is_counting() {
             self.publishes_counted += 1;
         }
         self.publisher.publish(out)
@@ -114,11 +77,7 @@ impl TaskPorts<EchoTask> for EchoPorts {
 
 #[test]
 fn the_realtime_driver_runs_a_task_allocating_nothing_of_its_own_per_cycle() {
-    // The counter itself must see allocations, or a zero below proves nothing.
-    COUNTING.with(|c| c.set(true));
-    drop(std::hint::black_box(vec![1u8; 16]));
-    COUNTING.with(|c| c.set(false));
-    assert!(ALLOCATIONS.with(|a| a.get()) > 0);
+    assert_counter_sees_allocations();
 
     let namespace = RunNamespace::new(&RunNamespace::generate_run_id()).unwrap();
     {
@@ -134,6 +93,8 @@ fn the_realtime_driver_runs_a_task_allocating_nothing_of_its_own_per_cycle() {
             cycle: 0,
             count_from: 50,
             count_to: 1050,
+            window: None,
+            counted: None,
         };
         let mut first = WorldState::ZERO;
         first.robot_count = 3; // valid for the subscriber's limits
@@ -155,7 +116,7 @@ fn the_realtime_driver_runs_a_task_allocating_nothing_of_its_own_per_cycle() {
         assert_eq!(publishes, 1000);
         // iceoryx2 0.10 heap-allocates one block per loaned sample (see loop_allocations.rs):
         // exactly one per publish is upstream's; anything more is ours.
-        let allocations = ALLOCATIONS.with(|a| a.get());
+        let allocations = wired.task.counted.expect("the window closed").count;
         assert_eq!(
             allocations, publishes,
             "{allocations} allocations in 1000 driven cycles with {publishes} publishes"

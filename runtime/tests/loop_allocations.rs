@@ -1,44 +1,27 @@
 //! The real-time hot path allocates nothing once running: the loop's timing and histograms,
 //! telemetry and the newest-sample read allocate nothing; a publish allocates exactly what
 //! iceoryx2 itself allocates per loan (one block), and nothing of ours.
+//!
+//! A file of its own with a single test, counted by [`caging_runtime::alloc_count`] on the test
+//! thread, which runs the loop.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
+use caging_runtime::alloc_count::{
+    CountingAllocator, allocations_during, assert_counter_sees_allocations,
+};
 use caging_runtime::liveliness;
 use caging_runtime::{
     Limits, Publisher, RtConfig, RtLoop, RunNamespace, Subscriber, Topic, WorldState, create_node,
 };
-
-struct CountingAllocator;
-
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-static PUBLISH_ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-// SAFETY: forwards to the system allocator unchanged; only counts calls.
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same layout contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: ptr came from System.alloc with this layout.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
 
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;
 
 #[test]
 fn loop_cycles_with_publish_and_receive_allocate_nothing() {
+    assert_counter_sees_allocations();
+
     let namespace = RunNamespace::new(&RunNamespace::generate_run_id()).unwrap();
     {
         let node = create_node(&namespace, "alloc-test").unwrap();
@@ -61,39 +44,40 @@ fn loop_cycles_with_publish_and_receive_allocate_nothing() {
         let mut state = WorldState::ZERO;
         state.robot_count = 3;
 
-        let mut cycle = |rt: &mut RtLoop, tick: u64| -> Option<u64> {
+        // Allocations inside `publish`, counted apart from the rest of the cycle.
+        let mut publish = 0u64;
+        let mut cycle = |rt: &mut RtLoop, tick: u64, publish: &mut u64| -> Option<u64> {
             rt.wait_for_next_cycle();
             state.tick = tick;
-            let before_publish = ALLOCATIONS.load(Ordering::Relaxed);
-            publisher.publish(&state).unwrap();
-            PUBLISH_ALLOCATIONS.fetch_add(
-                ALLOCATIONS.load(Ordering::Relaxed) - before_publish,
-                Ordering::Relaxed,
-            );
+            let ((), published) = allocations_during(|| publisher.publish(&state).unwrap());
+            *publish += published.count;
             let newest = subscriber.latest().unwrap().map(|s| s.tick);
             rt.end_cycle();
             newest
         };
         // Warm-up: connections are established lazily on first use.
         for tick in 0..50 {
-            cycle(&mut rt, tick);
+            cycle(&mut rt, tick, &mut publish);
         }
         while telemetry_rx.try_recv().is_ok() {}
 
-        let before = ALLOCATIONS.load(Ordering::Relaxed);
-        PUBLISH_ALLOCATIONS.store(0, Ordering::Relaxed);
+        publish = 0;
         let mut received = 0;
-        for tick in 50..1050 {
-            if cycle(&mut rt, tick) == Some(tick) {
-                received += 1;
+        // The loop runs on this thread, and nothing of ours runs on another: counting this
+        // thread sees every allocation of the cycles.
+        let ((), all) = allocations_during(|| {
+            for tick in 50..1050 {
+                if cycle(&mut rt, tick, &mut publish) == Some(tick) {
+                    received += 1;
+                }
+                if tick % 32 == 0 {
+                    // Draining in the test is the "telemetry thread"; it runs between cycles
+                    // here.
+                    while telemetry_rx.try_recv().is_ok() {}
+                }
             }
-            if tick % 32 == 0 {
-                // Draining in the test is the "telemetry thread"; it runs between cycles here.
-                while telemetry_rx.try_recv().is_ok() {}
-            }
-        }
-        let publish = PUBLISH_ALLOCATIONS.load(Ordering::Relaxed);
-        let rest = ALLOCATIONS.load(Ordering::Relaxed) - before - publish;
+        });
+        let rest = all.count - publish;
         assert_eq!(rest, 0, "{rest} allocations in 1000 cycles outside publish");
         // iceoryx2 0.10 heap-allocates one small reference-counted block per loaned sample
         // (ChunkMutSharedState::new in src/port/details/chunk_mut_shared_state.rs). That is

@@ -3,88 +3,41 @@
 //! [`rapier_allocations_per_step`]).
 //!
 //! This file holds a single test so nothing else runs in the process while it counts; the
-//! counter is per thread as well (a const thread-local flag), so the harness's own threads
-//! cannot be miscounted.
+//! counter ([`caging_runtime::alloc_count`]) is per thread as well, so the harness's own
+//! threads cannot be miscounted.
 
 mod common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
-
+use caging_runtime::alloc_count::{
+    Allocations, CountingAllocator, allocations_during, assert_counter_sees_allocations,
+};
 use caging_runtime::samples::WorldState;
 use caging_runtime::scenario::Kinematics;
 use common::{control, ring, scenario};
 use world_sim::World;
 
-struct Counting;
-
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-static BYTES: AtomicU64 = AtomicU64::new(0);
-
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-}
-
-fn note(size: usize) {
-    if COUNTING.with(|c| c.get()) {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        BYTES.fetch_add(size as u64, Ordering::Relaxed);
-    }
-}
-
-// SAFETY: forwards every call unchanged to the system allocator; only counts on the side.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note(layout.size());
-        // SAFETY: same contract as ours.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note(layout.size());
-        // SAFETY: same contract as ours.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note(new_size);
-        // SAFETY: same contract as ours.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as ours.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 /// Runs `steps` cycles of every robot pushing towards the object, backing off every 500
 /// ticks so contacts come and go, and returns (allocations, bytes) made meanwhile by
 /// `fill_state`, `apply_command` and `step`.
 fn count(world: &mut World, steps: u64, state: &mut WorldState) -> (u64, u64) {
     let n = world.robot_count();
-    let (a0, b0) = (
-        ALLOCATIONS.load(Ordering::Relaxed),
-        BYTES.load(Ordering::Relaxed),
-    );
-    COUNTING.with(|c| c.set(true));
-    for k in 0..steps {
-        world.fill_state(state);
-        for i in 0..n {
-            let p = state.robots[i].pose;
-            let (dx, dy) = (state.object_pose.x - p.x, state.object_pose.y - p.y);
-            let sign = if (k / 500) % 2 == 0 { 1.0 } else { -0.5 };
-            let cmd = control(i as u32, Kinematics::Holonomic, sign * dx, sign * dy, 0.0);
-            world.apply_command(i, &cmd);
+    let ((), Allocations { count, bytes }) = allocations_during(|| {
+        for k in 0..steps {
+            world.fill_state(state);
+            for i in 0..n {
+                let p = state.robots[i].pose;
+                let (dx, dy) = (state.object_pose.x - p.x, state.object_pose.y - p.y);
+                let sign = if (k / 500) % 2 == 0 { 1.0 } else { -0.5 };
+                let cmd = control(i as u32, Kinematics::Holonomic, sign * dx, sign * dy, 0.0);
+                world.apply_command(i, &cmd);
+            }
+            world.step();
         }
-        world.step();
-    }
-    COUNTING.with(|c| c.set(false));
-    (
-        ALLOCATIONS.load(Ordering::Relaxed) - a0,
-        BYTES.load(Ordering::Relaxed) - b0,
-    )
+    });
+    (count, bytes)
 }
 
 /// The allocations rapier2d 0.36.1 makes in every `PhysicsPipeline::step`, read from its
@@ -160,6 +113,8 @@ fn check(poses: &[[f64; 3]]) {
 
 #[test]
 fn world_step_allocations_are_rapiers_known_constant_few() {
+    assert_counter_sees_allocations();
+
     check(&[[-0.6, 0.0, 0.0], [0.45, 0.45, -2.3], [0.45, -0.45, 2.3]]);
     // 32 robots on a circle of 1 m around the object, all pushing in.
     check(&ring(32, 1.0));
