@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use caging_core::{
-    ControlInput, Controller, ControllerConfig, ConvexPolygon, Kinematics, ObjectEstimate, Pose,
+    ControlInput, Controller, ControllerConfig, ConvexPolygon, Kinematics, ObjectEstimate,
     RobotShape,
 };
 use caging_runtime::Scenario;
@@ -277,26 +277,12 @@ pub fn agent_loops(quick: bool, out: &Path) -> anyhow::Result<Vec<LoopResult>> {
 
 /// The same input as caging-core's criterion bench: n robots evenly on the slot circle.
 fn input_for(n: usize, radius: f64) -> ControlInput {
-    let mut input = ControlInput {
-        own_index: 0,
-        object: ObjectEstimate {
-            position: DVec2::ZERO,
-            theta: 0.2,
-            delta: 0.05,
-        },
-        inputs_valid: true,
-        team_closed: true,
-        ..Default::default()
+    let object = ObjectEstimate {
+        position: DVec2::ZERO,
+        theta: 0.2,
+        delta: 0.05,
     };
-    for k in 0..n {
-        input.teammates[k] = Pose::new(
-            DVec2::from_angle(k as f64 * std::f64::consts::TAU / n as f64) * radius,
-            0.0,
-        );
-        input.valid[k] = true;
-    }
-    input.own = input.teammates[0];
-    input
+    ControlInput::evenly_spaced(n, radius, object)
 }
 
 /// Median per-step time over batches (the median resists the noise of a shared machine).

@@ -6,26 +6,12 @@ use glam::DVec2;
 use std::hint::black_box;
 
 fn input_for(n: usize, radius: f64) -> ControlInput {
-    let mut input = ControlInput {
-        own_index: 0,
-        object: ObjectEstimate {
-            position: DVec2::ZERO,
-            theta: 0.2,
-            delta: 0.05,
-        },
-        inputs_valid: true,
-        team_closed: true,
-        ..Default::default()
+    let object = ObjectEstimate {
+        position: DVec2::ZERO,
+        theta: 0.2,
+        delta: 0.05,
     };
-    for k in 0..n {
-        input.teammates[k] = Pose::new(
-            DVec2::from_angle(k as f64 * std::f64::consts::TAU / n as f64) * radius,
-            0.0,
-        );
-        input.valid[k] = true;
-    }
-    input.own = input.teammates[0];
-    input
+    ControlInput::evenly_spaced(n, radius, object)
 }
 
 fn bench(c: &mut Criterion) {

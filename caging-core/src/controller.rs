@@ -410,6 +410,27 @@ impl Default for ControlInput {
     }
 }
 
+impl ControlInput {
+    /// A valid input whose first `n` robots stand evenly on a circle of `radius` about the
+    /// origin (robot 0, this one, at angle 0) with the object at `object`: the standard input
+    /// of the control-step benchmarks and examples.
+    pub fn evenly_spaced(n: usize, radius: f64, object: ObjectEstimate) -> Self {
+        let mut input = Self {
+            object,
+            inputs_valid: true,
+            team_closed: true,
+            ..Self::default()
+        };
+        for k in 0..n.min(MAX_ROBOTS) {
+            let angle = k as f64 * std::f64::consts::TAU / n as f64;
+            input.teammates[k] = Pose::new(DVec2::from_angle(angle) * radius, 0.0);
+            input.valid[k] = true;
+        }
+        input.own = input.teammates[0];
+        input
+    }
+}
+
 /// Actuator command.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum Command {
