@@ -18,8 +18,8 @@ use crate::exit_code;
 use crate::faults::{FaultKind, FaultSpec};
 use crate::observation::{Look, Observation, RunEnd};
 use crate::report::{
-    AgentEntry, ClosureStats, FaultRecord, LatencyStats, Outcome, Report, RunMode, TraceRobot,
-    TraceRow,
+    AgentEntry, AssumptionBreaches, ClosureStats, FaultRecord, LatencyStats, Outcome, Report,
+    RunMode, Se2Resolution, TraceRobot, TraceRow,
 };
 
 /// Truth is monitored, and the trace written, on every this-many-th physics tick at most
@@ -30,6 +30,13 @@ pub const TRACE_HZ: f64 = 100.0;
 /// squeeze the object). The truth monitor counts a robot touching the object as contact, not
 /// as the object sitting inside that robot's C-obstacle.
 const CONTACT_TOLERANCE_M: f64 = 0.003;
+
+/// Orientation slices of the SE(2) truth check (2° each); its margin ε = 2ρ·sin(w/4) is in
+/// the report.
+pub const SE2_SLICES: usize = caging_core::se2::DEFAULT_SLICES;
+
+/// Times kept of the first few events of a kind (violations, breaches).
+const FIRST_TIMES_KEPT: usize = 20;
 
 pub fn monitor_every(resolved: &ResolvedScenario) -> u64 {
     ((resolved.scenario.world.rate_hz / TRACE_HZ).round() as u64).max(1)
@@ -100,8 +107,13 @@ pub struct Monitor {
     closure: ClosureStats,
     claimed_ticks: u64,
     caged_ticks: u64,
+    se2_caged_ticks: u64,
     ticks_since_first: u64,
     caged_since_first: u64,
+    se2_caged_since_first: u64,
+    /// |ω| of the object against the agents' assumed bound, on every world state observed.
+    breaches: AssumptionBreaches,
+    last_omega_tick: Option<u64>,
     unexcused_uncaged: u64,
     uncaged_since_s: Option<f64>,
     latest_world: Option<WorldState>,
@@ -138,12 +150,23 @@ impl Monitor {
             trace: Vec::new(),
             closure: ClosureStats {
                 monitor_every_ticks: monitor_every,
+                se2_resolution: Se2Resolution::new(
+                    SE2_SLICES,
+                    resolved.object_polygon().circumradius(),
+                ),
                 ..ClosureStats::default()
             },
             claimed_ticks: 0,
             caged_ticks: 0,
+            se2_caged_ticks: 0,
             ticks_since_first: 0,
             caged_since_first: 0,
+            se2_caged_since_first: 0,
+            breaches: AssumptionBreaches {
+                omega_max_rps: resolved.scenario.controller.object_omega_max_rps,
+                ..AssumptionBreaches::default()
+            },
+            last_omega_tick: None,
             unexcused_uncaged: 0,
             uncaged_since_s: None,
             latest_world: None,
@@ -260,10 +283,32 @@ impl Monitor {
     }
 
     fn world(&mut self, w: &WorldState) {
+        self.check_omega(w);
         if self.monitors(w.tick) {
             self.worlds.push(*w);
         }
         self.latest_world = Some(*w);
+    }
+
+    /// The rotation assumption of the agents' orientation interval: the object's true |ω|
+    /// stays within `object_omega_max_rps`. Each physics tick counts once.
+    fn check_omega(&mut self, w: &WorldState) {
+        if self.last_omega_tick.is_some_and(|t| w.tick <= t) {
+            return;
+        }
+        self.last_omega_tick = Some(w.tick);
+        let omega = w.object_twist.omega.abs();
+        if !omega.is_finite() {
+            return;
+        }
+        let b = &mut self.breaches;
+        b.max_abs_omega_rps = b.max_abs_omega_rps.max(omega);
+        if omega > b.omega_max_rps {
+            b.ticks += 1;
+            if b.first_times_s.len() < FIRST_TIMES_KEPT {
+                b.first_times_s.push(w.sim_time_ns as f64 / 1e9);
+            }
+        }
     }
 
     fn status(&mut self, s: &AgentStatus) {
@@ -319,11 +364,18 @@ impl Monitor {
     fn check_truth(&mut self, w: &WorldState, running: &[bool]) {
         let n = self.n;
         let t = w.sim_time_ns as f64 / 1e9;
-        let caged = caging_core::truth::object_caged_footprints(
-            &self.object,
-            Pose::new(w.object_pose.position(), w.object_pose.theta),
-            &footprints(w, &self.outline),
-        );
+        let pose = Pose::new(w.object_pose.position(), w.object_pose.theta);
+        let bodies = footprints(w, &self.outline);
+        let caged = caging_core::truth::object_caged_footprints(&self.object, pose, &bodies);
+        // Caged in SE(2) implies caged at the true orientation: only then is it asked.
+        let se2_caged = caged
+            && caging_core::se2::object_caged_se2_footprints(
+                &self.object,
+                pose,
+                &bodies,
+                SE2_SLICES,
+            )
+            .caged;
         let live: Vec<usize> = (0..n)
             .filter(|&i| running.get(i).copied().unwrap_or(false))
             .collect();
@@ -335,12 +387,13 @@ impl Monitor {
         closure.monitored_ticks += 1;
         self.claimed_ticks += u64::from(team_claims);
         self.caged_ticks += u64::from(caged);
+        self.se2_caged_ticks += u64::from(se2_caged);
         if team_claims && closure.first_established_s.is_none() {
             closure.first_established_s = Some(t);
         }
         if team_claims && !caged {
             closure.soundness_violations += 1;
-            if closure.violation_times_s.len() < 20 {
+            if closure.violation_times_s.len() < FIRST_TIMES_KEPT {
                 closure.violation_times_s.push(t);
             }
         }
@@ -353,6 +406,7 @@ impl Monitor {
         if closure.first_established_s.is_some() && self.time_to_goal.is_none() {
             self.ticks_since_first += 1;
             self.caged_since_first += u64::from(caged);
+            self.se2_caged_since_first += u64::from(se2_caged);
             if !caged && !excused {
                 self.unexcused_uncaged += 1;
             }
@@ -363,7 +417,7 @@ impl Monitor {
             }
         }
         self.follow_faults(w, caged, team_claims);
-        self.trace.push(self.trace_row(w, t, caged));
+        self.trace.push(self.trace_row(w, t, caged, se2_caged));
         if w.object_at_goal == 1 && self.time_to_goal.is_none() {
             self.time_to_goal = Some(t);
         }
@@ -411,7 +465,7 @@ impl Monitor {
         }
     }
 
-    fn trace_row(&self, w: &WorldState, t: f64, caged: bool) -> TraceRow {
+    fn trace_row(&self, w: &WorldState, t: f64, caged: bool, se2_caged: bool) -> TraceRow {
         let statuses = &self.statuses;
         TraceRow {
             t,
@@ -431,6 +485,7 @@ impl Monitor {
                 })
                 .collect(),
             caged,
+            se2_caged,
         }
     }
 
@@ -451,11 +506,12 @@ impl Monitor {
             .collect();
         let monitored = self.closure.monitored_ticks.max(1) as f64;
         Some(format!(
-            "caging: t={:5.1}s  goal {:.2} m  closure claimed {:>3.0}% true {:>3.0}%  {}",
+            "caging: t={:5.1}s  goal {:.2} m  closure claimed {:>3.0}% true {:>3.0}% se2 {:>3.0}%  {}",
             w.sim_time_ns as f64 / 1e9,
             (w.object_pose.position() - self.goal).length(),
             100.0 * self.claimed_ticks as f64 / monitored,
             100.0 * self.caged_ticks as f64 / monitored,
+            100.0 * self.se2_caged_ticks as f64 / monitored,
             modes.join(" ")
         ))
     }
@@ -473,11 +529,16 @@ impl Monitor {
         let monitored = closure.monitored_ticks.max(1) as f64;
         closure.claimed_fraction = self.claimed_ticks as f64 / monitored;
         closure.true_fraction = self.caged_ticks as f64 / monitored;
-        closure.true_fraction_since_first = if self.ticks_since_first > 0 {
-            self.caged_since_first as f64 / self.ticks_since_first as f64
-        } else {
-            0.0
+        let since_first = |ticks: u64| {
+            if self.ticks_since_first > 0 {
+                ticks as f64 / self.ticks_since_first as f64
+            } else {
+                0.0
+            }
         };
+        closure.true_fraction_since_first = since_first(self.caged_since_first);
+        closure.se2_true_fraction = self.se2_caged_ticks as f64 / monitored;
+        closure.se2_true_fraction_since_first = since_first(self.se2_caged_since_first);
         let agents = (0..self.n)
             .map(|i| {
                 agent_entry(
@@ -518,6 +579,7 @@ impl Monitor {
                 (w.object_pose.position() - self.goal).length()
             }),
             closure,
+            assumption_breaches: self.breaches.clone(),
             agents,
             latency: LatencyStats {
                 truth_to_control_us: percentiles_us(&self.latency),

@@ -46,6 +46,24 @@ pub fn print_summary(report: &Report, out: &Path) {
         100.0 * report.closure.true_fraction_since_first,
         report.closure.soundness_violations
     );
+    println!(
+        "SE(2) (rotation free, {} slices of {:.1}°, margin {:.1} mm): caged {:.1}% of ticks ({:.1}% since first closure)",
+        report.closure.se2_resolution.slices,
+        report.closure.se2_resolution.slice_width_deg,
+        1e3 * report.closure.se2_resolution.margin_m,
+        100.0 * report.closure.se2_true_fraction,
+        100.0 * report.closure.se2_true_fraction_since_first
+    );
+    let b = &report.assumption_breaches;
+    println!(
+        "assumption breaches: {} ticks with |ω| > object_omega_max_rps = {} rad/s (max |ω| {:.3} rad/s){}",
+        b.ticks,
+        b.omega_max_rps,
+        b.max_abs_omega_rps,
+        b.first_times_s
+            .first()
+            .map_or(String::new(), |t| format!(", first at {t:.3} s"))
+    );
     for a in &report.agents {
         println!(
             "  {}: {} cycles, {} overruns, compute p99 {:.1} µs, wake-late p99 {:.1} µs (budget {} ms)",

@@ -28,7 +28,9 @@ fn closed(points: &[DVec2]) -> Vec<(f64, f64)> {
 
 /// Paths of the object and robots; at three snapshots (start, first closure, end) the object,
 /// each robot's footprint, its C-obstacle A ⊕ (−O_θ) at the true orientation, and the closure
-/// region (green: where the object's reference point is trapped).
+/// region (green: where the object's reference point is trapped). Dots on the object's path
+/// give the truth at each monitored tick: caged in SE(2), caged at its orientation only, or
+/// free.
 pub fn trajectory_svg(
     path: &Path,
     resolved: &ResolvedScenario,
@@ -154,6 +156,27 @@ pub fn trajectory_svg(
         ))?
         .label("object")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], BLACK));
+    // The truth along the object's path: caged even when free to rotate (SE(2)), caged only
+    // at its true orientation, or not caged.
+    type Pick = fn(&TraceRow) -> bool;
+    let verdicts: [(&str, RGBColor, Pick); 3] = [
+        ("caged in SE(2)", GREEN, |r| r.se2_caged),
+        ("caged at fixed θ only", RGBColor(255, 140, 0), |r| {
+            r.caged && !r.se2_caged
+        }),
+        ("not caged", RED, |r| !r.caged),
+    ];
+    for (label, c, pick) in verdicts {
+        chart
+            .draw_series(
+                trace
+                    .iter()
+                    .filter(|r| pick(r))
+                    .map(|r| Circle::new((r.object[0], r.object[1]), 2, c.filled())),
+            )?
+            .label(format!("object: {label}"))
+            .legend(move |(x, y)| Circle::new((x + 7, y), 3, c.filled()));
+    }
     let tolerance = resolved.scenario.goal.tolerance_m;
     chart
         .draw_series(std::iter::once(PathElement::new(

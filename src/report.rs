@@ -71,6 +71,49 @@ pub struct ClosureStats {
     pub monitored_ticks: u64,
     /// Truth is checked on every this-many-th physics tick.
     pub monitor_every_ticks: u64,
+    /// Share of monitored ticks on which the SE(2) check found the object caged even when
+    /// free to rotate as well as translate (sound: never more than `true_fraction`).
+    #[serde(default)]
+    pub se2_true_fraction: f64,
+    /// From first closure to the end (or goal): share of monitored ticks caged in SE(2).
+    #[serde(default)]
+    pub se2_true_fraction_since_first: f64,
+    /// The SE(2) check's orientation resolution.
+    #[serde(default)]
+    pub se2_resolution: Se2Resolution,
+}
+
+/// Resolution of the SE(2) truth check: K orientation slices of width w, each C-obstacle
+/// eroded by ε = 2ρ·sin(w/4) (ρ the object's circumradius about its reference point).
+#[derive(Debug, Clone, Serialize, Deserialize, Default)]
+pub struct Se2Resolution {
+    pub slices: usize,
+    pub slice_width_deg: f64,
+    /// ε (m): gaps narrower than about 2ε may be read as open (never the other way).
+    pub margin_m: f64,
+}
+
+impl Se2Resolution {
+    pub fn new(slices: usize, circumradius: f64) -> Self {
+        Self {
+            slices,
+            slice_width_deg: 360.0 / slices.max(1) as f64,
+            margin_m: caging_core::se2::slice_margin(circumradius, slices),
+        }
+    }
+}
+
+/// Ticks on which the truth broke an assumption the agents' guarantee rests on.
+#[derive(Debug, Clone, Serialize, Deserialize, Default)]
+pub struct AssumptionBreaches {
+    /// The bound the agents assume (`controller.object_omega_max_rps`).
+    pub omega_max_rps: f64,
+    /// Physics ticks observed with the object's true |ω| above the bound.
+    pub ticks: u64,
+    /// Sim times (s) of the first few.
+    pub first_times_s: Vec<f64>,
+    /// Largest true |ω| observed (rad/s).
+    pub max_abs_omega_rps: f64,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, Default)]
@@ -138,6 +181,9 @@ pub struct Report {
     pub time_to_goal_s: Option<f64>,
     pub final_distance_to_goal_m: f64,
     pub closure: ClosureStats,
+    /// The object's true angular speed against `controller.object_omega_max_rps`.
+    #[serde(default)]
+    pub assumption_breaches: AssumptionBreaches,
     pub agents: Vec<AgentEntry>,
     pub latency: LatencyStats,
     pub faults: Vec<FaultRecord>,
@@ -165,6 +211,8 @@ pub struct TraceRow {
     pub robots: Vec<TraceRobot>,
     /// The truth monitor's verdict on this tick.
     pub caged: bool,
+    /// The SE(2) check's verdict: caged even if the object may rotate.
+    pub se2_caged: bool,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -186,7 +234,7 @@ pub fn write_trace(path: &Path, robots: usize, rows: &[TraceRow]) -> anyhow::Res
             ",r{i}_x,r{i}_y,r{i}_th,r{i}_alive,r{i}_mode,r{i}_closed"
         )?;
     }
-    writeln!(out, ",true_caged")?;
+    writeln!(out, ",true_caged,se2_caged")?;
     for row in rows {
         write!(
             out,
@@ -205,7 +253,7 @@ pub fn write_trace(path: &Path, robots: usize, rows: &[TraceRow]) -> anyhow::Res
                 u8::from(r.closed)
             )?;
         }
-        writeln!(out, ",{}", u8::from(row.caged))?;
+        writeln!(out, ",{},{}", u8::from(row.caged), u8::from(row.se2_caged))?;
     }
     out.flush()?;
     Ok(())

@@ -14,6 +14,8 @@
 //!   keeps closure (eq. 7, Proposition 4).
 //! - [`ring`]: the counter-clockwise order of the living robots about the object.
 //! - [`truth`]: exact translational caging from true poses, for monitoring (allocates).
+//! - [`se2`]: sound caging under rotation and translation from true poses, by orientation
+//!   slices (allocates).
 //!
 //! One closure test and one controller step:
 //!
@@ -74,6 +76,7 @@ pub mod controller;
 pub mod difference_body;
 pub mod polygon;
 pub mod ring;
+pub mod se2;
 pub mod truth;
 
 pub use closure::{ClosureInput, ClosureReport, closure_test, team_closure};
@@ -88,3 +91,4 @@ pub use controller::{
 pub use difference_body::{DifferenceBody, HalfPlane};
 pub use polygon::{ConvexPolygon, PolygonError};
 pub use ring::Ring;
+pub use se2::{Se2Verdict, object_caged_se2, object_caged_se2_footprints};

@@ -40,6 +40,13 @@ fn scenario_config(goal: DVec2) -> ControllerConfig {
 
 /// Max pair G over the ring (ring order about the object), at the true orientation.
 fn worst_pair_g(geo: &CageGeometry, world: &World) -> f64 {
+    pair_gs(geo, world, world.object_pose.theta)
+        .into_iter()
+        .fold(f64::NEG_INFINITY, f64::max)
+}
+
+/// Every ring pair's G (ring order about the object) with the object at orientation `theta`.
+fn pair_gs(geo: &CageGeometry, world: &World, theta: f64) -> Vec<f64> {
     let mut ring = Ring::new();
     let pos: Vec<DVec2> = world.robots.iter().map(|r| r.position).collect();
     ring.update(world.object_pose.position, &pos, &vec![true; pos.len()]);
@@ -47,7 +54,7 @@ fn worst_pair_g(geo: &CageGeometry, world: &World) -> f64 {
     let n = order.len();
     let est = ObjectEstimate {
         position: world.object_pose.position,
-        theta: world.object_pose.theta,
+        theta,
         delta: 0.0,
     };
     (0..n)
@@ -60,7 +67,7 @@ fn worst_pair_g(geo: &CageGeometry, world: &World) -> f64 {
             .constraint
             .value
         })
-        .fold(f64::NEG_INFINITY, f64::max)
+        .collect()
 }
 
 struct Outcome {
@@ -193,7 +200,7 @@ fn run_with_kills(
             let caged = world.caged();
             if !caged {
                 if !out.cage_broken && std::env::var("CAGE_DEBUG").is_ok() {
-                    let cl = Clearance::new(&world.object, 0.0, &world.shape);
+                    let cl = Clearance::new(&world.object, world.object_pose.theta, &world.shape);
                     let cls: Vec<f64> = world
                         .robots
                         .iter()
@@ -272,6 +279,12 @@ fn proposition4_maintain_closure_keeps_constraints() {
     let dt = 0.01;
     let mut worst = f64::NEG_INFINITY;
     let mut moved = 0.0;
+    // The object turns when pushed off its centre: Ġ = ∇G·ṗ_i + ∇G·ṗ_k + ∂G/∂θ·θ̇. The last
+    // term is measured per step as G at the new orientation minus G at the previous one,
+    // with the robots where they now are.
+    let mut previous_theta: Option<f64> = None;
+    let mut rotation_term = 0.0f64;
+    let mut turned = 0.0f64;
     let out = run(
         config(goal),
         object,
@@ -284,15 +297,33 @@ fn proposition4_maintain_closure_keeps_constraints() {
         |w, _| {
             worst = worst.max(worst_pair_g(&geo, w));
             moved = w.object_pose.position.length();
+            if let Some(theta) = previous_theta {
+                let now = pair_gs(&geo, w, w.object_pose.theta);
+                let before = pair_gs(&geo, w, theta);
+                for (g1, g0) in now.iter().zip(&before) {
+                    rotation_term = rotation_term.max(g1 - g0);
+                }
+                turned = turned.max(w.object_pose.theta.abs());
+            }
+            previous_theta = Some(w.object_pose.theta);
         },
     );
     println!(
-        "prop4: closed at {:?}, worst pair G = {worst:.4}, object moved {moved:.2} m",
+        "prop4: closed at {:?}, worst pair G = {worst:.4}, object moved {moved:.2} m, turned up to \
+         {turned:.3} rad, largest ∂G/∂θ·θ̇·dt = {rotation_term:.5}",
         out.closed_at
     );
     assert!(out.closed_at.is_some());
-    // Every g_j ≤ 0 up to O(step): one step moves a robot at most max_speed·dt.
-    assert!(worst <= 0.5 * dt * 2.0, "pair constraint violated: {worst}");
+    assert!(
+        turned > 0.01,
+        "the object never turned: the θ term is not exercised"
+    );
+    // Every g_j ≤ 0 up to O(step): one step moves a robot at most max_speed·dt, and turns
+    // the object by at most what the θ term measured.
+    assert!(
+        worst <= 0.5 * dt * 2.0 + rotation_term,
+        "pair constraint violated: {worst}"
+    );
     assert!(
         moved > 1.0,
         "the team did not transport the object ({moved})"

@@ -53,6 +53,44 @@ fn random_config(rng: &mut Rng) -> Config {
     }
 }
 
+/// Discs or points evenly around the object, a little beyond its circumcircle, so that it
+/// often cannot leave even when free to turn.
+fn random_ring(rng: &mut Rng) -> Config {
+    let object = random_polygon(rng, 0.5);
+    let pose = Pose::new(
+        DVec2::new(rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0)),
+        rng.uniform(-3.0, 3.0),
+    );
+    let r = if rng.range(0, 2) == 0 {
+        0.0
+    } else {
+        rng.uniform(0.05, 0.15)
+    };
+    let shape = if r == 0.0 {
+        RobotShape::Point
+    } else {
+        RobotShape::Disc { radius: r }
+    };
+    let n = rng.range(4, 9);
+    let rho = object.circumradius();
+    let base = rng.uniform(0.0, 6.3);
+    let robots = (0..n)
+        .map(|k| {
+            let a = base + std::f64::consts::TAU * (k as f64 + rng.uniform(-0.2, 0.2)) / n as f64;
+            Pose::new(
+                pose.position + DVec2::from_angle(a) * (rho * rng.uniform(0.8, 1.15) + r),
+                0.0,
+            )
+        })
+        .collect();
+    Config {
+        object,
+        pose,
+        shape,
+        robots,
+    }
+}
+
 fn claims(cfg: &Config, estimate: ObjectEstimate, delta1: f64) -> bool {
     let geo = CageGeometry::new(&cfg.object, cfg.shape.clone()).unwrap();
     let mut ring = Ring::new();
@@ -159,4 +197,157 @@ fn truth_agrees_with_flood_fill() {
     }
     println!("truth: {n} configs, {caged} caged, {ambiguous} within one grid cell of the boundary");
     assert!(caged > 12);
+}
+
+fn discs_at(centres: &[(f64, f64)]) -> Vec<Pose> {
+    centres
+        .iter()
+        .map(|&(x, y)| Pose::new(DVec2::new(x, y), 0.0))
+        .collect()
+}
+
+fn with_shape(shape: &RobotShape, robots: &[Pose]) -> Vec<(RobotShape, Pose)> {
+    robots.iter().map(|&p| (shape.clone(), p)).collect()
+}
+
+/// The brute-force grid: 2 cm and 3°.
+const GRID_H: f64 = 0.02;
+const GRID_TURNS: usize = 120;
+
+#[test]
+fn a_rod_caged_against_translation_by_four_discs_escapes_by_rotating() {
+    let rod = ConvexPolygon::rectangle(1.0, 0.12).unwrap();
+    let disc = RobotShape::Disc { radius: 0.1 };
+    // Two discs 5 cm beyond the ends, two beside the middle: the C-obstacles overlap at θ = 0,
+    // but the diagonal gaps (≈ 0.5 m) let a turned rod through.
+    let robots = discs_at(&[(0.65, 0.0), (0.0, 0.28), (-0.65, 0.0), (0.0, -0.28)]);
+    let pose = Pose::new(DVec2::ZERO, 0.0);
+    let rs = with_shape(&disc, &robots);
+    assert!(truth::object_caged(&rod, pose, &rs), "caged at θ = 0");
+    let se2 = se2::object_caged_se2(&rod, pose, &rs, se2::DEFAULT_SLICES);
+    assert!(!se2.caged, "the SE(2) check must not certify it");
+    // A certain escape: a path of cells each clear of every robot by the in-cell motion.
+    assert!(flood_escapes_se2(
+        &rod, pose, &robots, &disc, GRID_H, GRID_TURNS, false
+    ));
+}
+
+#[test]
+fn a_tightly_caged_square_is_caged_in_se2() {
+    let square = ConvexPolygon::rectangle(0.4, 0.4).unwrap();
+    let disc = RobotShape::Disc { radius: 0.1 };
+    // 3 cm from each face: a quarter-turn is blocked and the gaps are narrower than the square.
+    let robots = discs_at(&[(0.33, 0.0), (0.0, 0.33), (-0.33, 0.0), (0.0, -0.33)]);
+    let pose = Pose::new(DVec2::new(0.01, -0.005), 0.05);
+    let se2 = se2::object_caged_se2(
+        &square,
+        pose,
+        &with_shape(&disc, &robots),
+        se2::DEFAULT_SLICES,
+    );
+    assert!(se2.caged);
+    assert!(
+        se2.slices_built < se2::DEFAULT_SLICES,
+        "rotation is blocked: the search stops early ({} slices)",
+        se2.slices_built
+    );
+    // Every true escape would be found when only deep penetrations block.
+    assert!(!flood_escapes_se2(
+        &square, pose, &robots, &disc, GRID_H, GRID_TURNS, true
+    ));
+}
+
+#[test]
+fn a_hexagon_spinning_freely_in_a_ring_is_caged_in_se2() {
+    let hexagon = ConvexPolygon::regular(6, 0.25).unwrap();
+    let disc = RobotShape::Disc { radius: 0.1 };
+    let robots: Vec<Pose> = (0..7)
+        .map(|k| {
+            Pose::new(
+                DVec2::from_angle(k as f64 * std::f64::consts::TAU / 7.0) * 0.38,
+                0.0,
+            )
+        })
+        .collect();
+    let pose = Pose::new(DVec2::ZERO, 0.3);
+    let se2 = se2::object_caged_se2(&hexagon, pose, &with_shape(&disc, &robots), 90);
+    assert!(se2.caged);
+    assert_eq!(se2.slices_built, 90, "it spins: every slice is needed");
+    assert!(!flood_escapes_se2(
+        &hexagon, pose, &robots, &disc, GRID_H, GRID_TURNS, true
+    ));
+}
+
+#[test]
+fn se2_cages_are_never_escapable_by_the_brute_force_reference() {
+    let mut rng = Rng::new(15);
+    let slices = 72;
+    let (mut configs, mut certified, mut translation_caged) = (0, 0, 0);
+    let (mut reference_caged, mut agreed) = (0, 0);
+    for trial in 0..400 {
+        // Half the trials ring the object closely, where rotation often stays trapped.
+        let cfg = if trial % 2 == 0 {
+            random_config(&mut rng)
+        } else {
+            random_ring(&mut rng)
+        };
+        let cl = Clearance::new(&cfg.object, cfg.pose.theta, &cfg.shape);
+        if cfg
+            .robots
+            .iter()
+            .any(|&r| cl.clearance(cfg.pose.position, r) < 0.0)
+        {
+            continue;
+        }
+        configs += 1;
+        let rs = with_shape(&cfg.shape, &cfg.robots);
+        let translation = truth::object_caged(&cfg.object, cfg.pose, &rs);
+        let se2 = se2::object_caged_se2(&cfg.object, cfg.pose, &rs, slices);
+        translation_caged += usize::from(translation);
+        // How often the check finds a cage the reference cannot break (it is conservative,
+        // by ≈ 2ε at 72 slices, so this is a rate, not an assertion).
+        if translation
+            && !flood_escapes_se2(
+                &cfg.object,
+                cfg.pose,
+                &cfg.robots,
+                &cfg.shape,
+                GRID_H,
+                GRID_TURNS,
+                true,
+            )
+        {
+            reference_caged += 1;
+            agreed += usize::from(se2.caged);
+        }
+        if se2.caged {
+            certified += 1;
+            // Caged under rotation implies caged at the fixed orientation.
+            assert!(
+                translation,
+                "trial {trial}: SE(2)-caged but not translation-caged"
+            );
+            assert!(
+                !flood_escapes_se2(
+                    &cfg.object,
+                    cfg.pose,
+                    &cfg.robots,
+                    &cfg.shape,
+                    GRID_H,
+                    GRID_TURNS,
+                    false
+                ),
+                "trial {trial}: SE(2) check says caged, the reference finds an escape: {:?}",
+                cfg.robots
+            );
+        }
+    }
+    println!(
+        "se2: {configs} configs, {translation_caged} translation-caged, {certified} SE(2)-certified, \
+         0 escapes; the reference finds no escape in {reference_caged}, the check certifies {agreed} of them"
+    );
+    assert!(
+        certified > 30,
+        "too few SE(2) cages ({certified}) to mean anything"
+    );
 }

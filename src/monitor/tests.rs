@@ -320,3 +320,112 @@ fn control_latency_is_measured_in_realtime_only() {
         assert_eq!(r.latency.samples, samples, "{mode:?}");
     }
 }
+
+/// `robots` robots evenly on a circle about the triangle, each 2 cm beyond the object's
+/// circumcircle and facing it: the object could spin in place but not leave. With `gap`, robots
+/// 0 and 1 step 1 m back.
+fn ring_world(resolved: &ResolvedScenario, tick: u64, gap: bool) -> WorldState {
+    let object_radius = resolved.object_polygon().circumradius();
+    let half_length = resolved
+        .robot_footprint_vertices
+        .iter()
+        .map(|p| p[0])
+        .fold(0.0, f64::max);
+    let n = resolved.robot_count();
+    let mut w = WorldState::ZERO;
+    w.tick = tick;
+    w.sim_time_ns = tick * 1_000_000;
+    w.robot_count = n as u32;
+    for (i, r) in w.robots.iter_mut().take(n).enumerate() {
+        let dir = DVec2::from_angle(i as f64 * std::f64::consts::TAU / n as f64);
+        let back = if gap && i < 2 { 1.0 } else { 0.0 };
+        let position = dir * (object_radius + half_length + 0.02 + back);
+        r.pose = Pose2::new(position.x, position.y, (-dir).to_angle());
+        r.alive = 1;
+        r.present = 1;
+    }
+    w
+}
+
+#[test]
+fn a_ring_the_object_can_spin_in_is_caged_in_se2_and_an_open_ring_is_not() {
+    let resolved = scenario(8);
+    let mut monitor = Monitor::new(&resolved, &[], RunMode::Lockstep);
+    let all = [true; 8];
+    look(&mut monitor, ring_world(&resolved, 0, false), &[], &all);
+    look(&mut monitor, ring_world(&resolved, 10, true), &[], &all);
+    look(&mut monitor, ring_world(&resolved, 20, false), &[], &all);
+    let se2: Vec<bool> = monitor.trace().iter().map(|r| r.se2_caged).collect();
+    assert_eq!(se2, [true, false, true]);
+    let r = report(&monitor, &resolved);
+    assert_eq!(r.closure.se2_true_fraction, 2.0 / 3.0);
+    assert_eq!(r.closure.se2_resolution.slices, SE2_SLICES);
+    assert!(r.closure.se2_resolution.margin_m > 0.0);
+    // SE(2)-caged is never claimed where the fixed-orientation check finds no cage.
+    assert!(
+        monitor
+            .trace()
+            .iter()
+            .all(|row| row.caged || !row.se2_caged)
+    );
+}
+
+#[test]
+fn se2_fractions_count_from_first_closure() {
+    let resolved = scenario(8);
+    let mut monitor = Monitor::new(&resolved, &[], RunMode::Lockstep);
+    let all = [true; 8];
+    let claims = |stamp: u64, c: bool| -> Vec<AgentStatus> {
+        (0..8).map(|i| status(i, 8, stamp, c)).collect()
+    };
+    // Before first closure: caged in SE(2), not counted since first.
+    look(
+        &mut monitor,
+        ring_world(&resolved, 0, false),
+        &claims(0, false),
+        &all,
+    );
+    look(
+        &mut monitor,
+        ring_world(&resolved, 10, false),
+        &claims(10_000_000, true),
+        &all,
+    );
+    look(
+        &mut monitor,
+        ring_world(&resolved, 20, true),
+        &claims(20_000_000, true),
+        &all,
+    );
+    let r = report(&monitor, &resolved);
+    assert_eq!(r.closure.first_established_s, Some(0.01));
+    assert_eq!(r.closure.se2_true_fraction, 2.0 / 3.0);
+    assert_eq!(r.closure.se2_true_fraction_since_first, 0.5);
+}
+
+#[test]
+fn every_tick_the_object_turns_faster_than_the_bound_is_an_assumption_breach() {
+    let resolved = scenario(3);
+    let bound = resolved.scenario.controller.object_omega_max_rps;
+    let mut monitor = Monitor::new(&resolved, &[], RunMode::Lockstep);
+    let all = [true; 3];
+    // Ticks 3 and 7 are not monitored, yet a breach on them counts; tick 7 arrives twice.
+    for (tick, omega) in [
+        (0, 0.0),
+        (3, -2.0 * bound),
+        (5, 0.5 * bound),
+        (7, 1.5 * bound),
+        (7, 1.5 * bound),
+        (10, bound),
+    ] {
+        let mut w = world(&resolved, tick, true);
+        w.object_twist.omega = omega;
+        look(&mut monitor, w, &[], &all);
+    }
+    let r = report(&monitor, &resolved);
+    let b = &r.assumption_breaches;
+    assert_eq!(b.omega_max_rps, bound);
+    assert_eq!(b.ticks, 2, "|ω| = bound is no breach; a tick counts once");
+    assert_eq!(b.first_times_s, [0.003, 0.007]);
+    assert_eq!(b.max_abs_omega_rps, 2.0 * bound);
+}

@@ -7,7 +7,7 @@ use glam::DVec2;
 use parry2d_f64::math::Pose as PPose;
 use parry2d_f64::query;
 use parry2d_f64::shape::{Ball, ConvexPolygon as PConvex};
-use std::collections::VecDeque;
+use std::collections::{BinaryHeap, HashSet, VecDeque};
 
 pub struct Rng(u64);
 impl Rng {
@@ -177,7 +177,128 @@ pub fn flood_escapes(
     false
 }
 
-/// Kinematic world: holonomic or unicycle robots, a translating object pushed quasi-statically.
+/// Signed clearance between a robot and the object at any pose (negative = penetration
+/// depth), independent of caging_core's geometry (parry2d).
+pub struct PoseClearance {
+    object: PConvex,
+    robot: Option<PConvex>,
+    radius: f64,
+}
+
+impl PoseClearance {
+    pub fn new(object: &ConvexPolygon, shape: &RobotShape) -> Self {
+        let (robot, radius) = match shape {
+            RobotShape::Point => (None, 1e-12),
+            RobotShape::Disc { radius } => (None, *radius),
+            RobotShape::Polygon(p) => (Some(parry_polygon(p.vertices())), 0.0),
+        };
+        Self {
+            object: parry_polygon(object.vertices()),
+            robot,
+            radius,
+        }
+    }
+
+    pub fn clearance(&self, object_at: Pose, robot: Pose) -> f64 {
+        let po = PPose::new(object_at.position, object_at.theta);
+        let pr = PPose::new(robot.position, robot.theta);
+        let c = match &self.robot {
+            Some(r) => query::contact(&pr, r, &po, &self.object, f64::MAX),
+            None => query::contact(&pr, &Ball::new(self.radius), &po, &self.object, f64::MAX),
+        };
+        c.ok().flatten().map_or(f64::INFINITY, |c| c.dist)
+    }
+
+    /// Contact of the object at `object_at` with a robot, if within `prediction`: the unit
+    /// normal from robot to object, the signed distance and the contact point on the object.
+    pub fn contact(
+        &self,
+        object_at: Pose,
+        robot: Pose,
+        prediction: f64,
+    ) -> Option<(DVec2, f64, DVec2)> {
+        let po = PPose::new(object_at.position, object_at.theta);
+        let pr = PPose::new(robot.position, robot.theta);
+        let c = match &self.robot {
+            Some(r) => query::contact(&pr, r, &po, &self.object, prediction),
+            None => query::contact(&pr, &Ball::new(self.radius), &po, &self.object, prediction),
+        };
+        c.ok().flatten().map(|c| (c.normal1, c.dist, c.point2))
+    }
+}
+
+/// Brute-force SE(2) reference: flood fill of a sampled (x, y, θ) grid (steps `h` metres and
+/// 2π/`turns`), 26-connected, θ wrapping. Within a cell every body point is within
+/// m = h/√2 + 2ρ·sin(hθ/4) of its place at the cell centre. A cell blocks when
+/// the object at its centre penetrates a robot by more than m (`conservative`: every true
+/// escape is found, so "no escape" certifies a cage), or comes closer than m (not
+/// `conservative`: a path of free cells is a true escape, so "escape" certifies one).
+/// Searches farthest-first so escapes are found without filling the plane. Returns whether
+/// the object reaches beyond every robot.
+pub fn flood_escapes_se2(
+    object: &ConvexPolygon,
+    object_pose: Pose,
+    robots: &[Pose],
+    shape: &RobotShape,
+    h: f64,
+    turns: usize,
+    conservative: bool,
+) -> bool {
+    let q = object_pose.position;
+    let rho = object.circumradius();
+    let ht = std::f64::consts::TAU / turns as f64;
+    let m = h * std::f64::consts::FRAC_1_SQRT_2 + 2.0 * rho * (ht / 4.0).sin();
+    let rob_r = match shape {
+        RobotShape::Point => 0.0,
+        RobotShape::Disc { radius } => *radius,
+        RobotShape::Polygon(p) => p.circumradius(),
+    };
+    let reach = robots
+        .iter()
+        .map(|r| (r.position - q).length())
+        .fold(0.0, f64::max)
+        + rho
+        + rob_r
+        + 2.0 * h;
+    let cl = PoseClearance::new(object, shape);
+    let blocked = |i: i64, j: i64, k: i64| {
+        let at = Pose::new(
+            q + DVec2::new(i as f64, j as f64) * h,
+            object_pose.theta + k as f64 * ht,
+        );
+        robots.iter().any(|&r| {
+            let c = cl.clearance(at, r);
+            if conservative { c < -m } else { c < m }
+        })
+    };
+    let wrap = |k: i64| k.rem_euclid(turns as i64);
+    let mut seen: HashSet<(i64, i64, i64)> = HashSet::new();
+    let mut heap = BinaryHeap::new();
+    seen.insert((0, 0, 0));
+    if blocked(0, 0, 0) && !conservative {
+        return false;
+    }
+    heap.push((0i64, 0i64, 0i64, 0i64));
+    while let Some((_, i, j, k)) = heap.pop() {
+        if ((i * i + j * j) as f64).sqrt() * h > reach {
+            return true;
+        }
+        for di in -1..=1 {
+            for dj in -1..=1 {
+                for dk in -1..=1 {
+                    let cell = (i + di, j + dj, wrap(k + dk));
+                    if seen.insert(cell) && !blocked(cell.0, cell.1, cell.2) {
+                        heap.push((cell.0 * cell.0 + cell.1 * cell.1, cell.0, cell.1, cell.2));
+                    }
+                }
+            }
+        }
+    }
+    false
+}
+
+/// Kinematic world: holonomic or unicycle robots, an object pushed quasi-statically that
+/// translates and turns.
 pub struct World {
     pub object: ConvexPolygon,
     pub object_pose: Pose,
@@ -185,8 +306,16 @@ pub struct World {
     pub robots: Vec<Pose>,
     /// Passive bodies (dead robots): the object pushes them instead of being pushed.
     pub passive: Vec<bool>,
-    clearance: Clearance,
+    /// Turn per unit of push: a push of depth d along n at lever arm a (contact point minus
+    /// the object's reference point) turns the object by `spin`·(a × n)·d/ρ². 0: it only
+    /// translates.
+    pub spin: f64,
+    clearance: PoseClearance,
 }
+
+/// The kinematic world's default `spin`: a push at the object's rim turns it by about as
+/// many radians as it moves it in circumradii.
+pub const DEFAULT_SPIN: f64 = 1.0;
 
 impl World {
     pub fn new(
@@ -195,10 +324,11 @@ impl World {
         shape: RobotShape,
         robots: Vec<Pose>,
     ) -> Self {
-        let clearance = Clearance::new(&object, object_pose.theta, &shape);
+        let clearance = PoseClearance::new(&object, &shape);
         let passive = vec![false; robots.len()];
         Self {
             passive,
+            spin: DEFAULT_SPIN,
             object,
             object_pose,
             shape,
@@ -218,21 +348,27 @@ impl World {
         }
     }
 
-    /// The object moves only when a robot overlaps it, by the smallest translation that
-    /// removes the overlap (a few Gauss-Seidel sweeps over the robots).
+    /// The object moves only when a robot overlaps it: by the smallest translation that
+    /// removes the overlap, and, pushed off its reference point, by a turn that moves the
+    /// contact point along the push too (a few Gauss-Seidel sweeps over the robots).
     pub fn push(&mut self) {
+        let rho2 = self.object.circumradius().powi(2).max(1e-12);
         for _ in 0..200 {
             let mut moved = false;
             for k in 0..self.robots.len() {
                 if self.passive[k] {
                     continue;
                 }
-                if let Some((n, dist)) = self
-                    .clearance
-                    .contact(self.object_pose.position, self.robots[k])
+                if let Some((n, dist, at)) =
+                    self.clearance
+                        .contact(self.object_pose, self.robots[k], 0.0)
                     && dist < 0.0
                 {
-                    self.object_pose.position += n * (-dist + 1e-6);
+                    let depth = -dist + 1e-6;
+                    let arm = at - self.object_pose.position;
+                    self.object_pose.position += n * depth;
+                    // The contact point turns at arm × n per radian: along n, away from the robot.
+                    self.object_pose.theta += self.spin * arm.perp_dot(n) * depth / rho2;
                     moved = true;
                 }
             }
@@ -242,9 +378,9 @@ impl World {
         }
         for k in 0..self.robots.len() {
             if self.passive[k]
-                && let Some((n, dist)) = self
-                    .clearance
-                    .contact(self.object_pose.position, self.robots[k])
+                && let Some((n, dist, _)) =
+                    self.clearance
+                        .contact(self.object_pose, self.robots[k], 0.0)
                 && dist < 0.0
             {
                 self.robots[k].position -= n * (-dist + 1e-6);
