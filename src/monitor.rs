@@ -35,6 +35,12 @@ const CONTACT_TOLERANCE_M: f64 = 0.003;
 /// the report.
 pub const SE2_SLICES: usize = caging_core::se2::DEFAULT_SLICES;
 
+/// The SE(2) check runs on every this-many-th monitored tick (100 ms of simulated time at the
+/// default 1 kHz physics and 10-tick monitor): one check costs up to a few hundred times the
+/// translation check when the object can spin in its cage, and the fractions it feeds move
+/// slowly. Chosen by tick index, so `caging report` replays the same ticks.
+pub const SE2_EVERY_MONITORED: u64 = 10;
+
 /// Times kept of the first few events of a kind (violations, breaches).
 const FIRST_TIMES_KEPT: usize = 20;
 
@@ -107,9 +113,12 @@ pub struct Monitor {
     closure: ClosureStats,
     claimed_ticks: u64,
     caged_ticks: u64,
+    se2_every: u64,
+    se2_checked_ticks: u64,
     se2_caged_ticks: u64,
     ticks_since_first: u64,
     caged_since_first: u64,
+    se2_checked_since_first: u64,
     se2_caged_since_first: u64,
     /// |ω| of the object against the agents' assumed bound, on every world state observed.
     breaches: AssumptionBreaches,
@@ -125,6 +134,14 @@ pub struct Monitor {
 }
 
 impl Monitor {
+    /// Runs the SE(2) check on every `every`-th monitored tick instead of
+    /// [`SE2_EVERY_MONITORED`] (1: every tick).
+    pub fn with_se2_every(mut self, every: u64) -> Self {
+        self.se2_every = every.max(1);
+        self.closure.se2_resolution.every_monitored_ticks = self.se2_every;
+        self
+    }
+
     pub fn new(resolved: &ResolvedScenario, faults: &[FaultSpec], mode: RunMode) -> Self {
         let n = resolved.robot_count();
         let monitor_every = monitor_every(resolved);
@@ -153,14 +170,18 @@ impl Monitor {
                 se2_resolution: Se2Resolution::new(
                     SE2_SLICES,
                     resolved.object_polygon().circumradius(),
+                    SE2_EVERY_MONITORED,
                 ),
                 ..ClosureStats::default()
             },
             claimed_ticks: 0,
             caged_ticks: 0,
+            se2_every: SE2_EVERY_MONITORED,
+            se2_checked_ticks: 0,
             se2_caged_ticks: 0,
             ticks_since_first: 0,
             caged_since_first: 0,
+            se2_checked_since_first: 0,
             se2_caged_since_first: 0,
             breaches: AssumptionBreaches {
                 omega_max_rps: resolved.scenario.controller.object_omega_max_rps,
@@ -368,14 +389,17 @@ impl Monitor {
         let bodies = footprints(w, &self.outline);
         let caged = caging_core::truth::object_caged_footprints(&self.object, pose, &bodies);
         // Caged in SE(2) implies caged at the true orientation: only then is it asked.
-        let se2_caged = caged
-            && caging_core::se2::object_caged_se2_footprints(
-                &self.object,
-                pose,
-                &bodies,
-                SE2_SLICES,
-            )
-            .caged;
+        let se2_due = self.closure.monitored_ticks % self.se2_every == 0;
+        let se2_caged = se2_due.then(|| {
+            caged
+                && caging_core::se2::object_caged_se2_footprints(
+                    &self.object,
+                    pose,
+                    &bodies,
+                    SE2_SLICES,
+                )
+                .caged
+        });
         let live: Vec<usize> = (0..n)
             .filter(|&i| running.get(i).copied().unwrap_or(false))
             .collect();
@@ -387,7 +411,8 @@ impl Monitor {
         closure.monitored_ticks += 1;
         self.claimed_ticks += u64::from(team_claims);
         self.caged_ticks += u64::from(caged);
-        self.se2_caged_ticks += u64::from(se2_caged);
+        self.se2_checked_ticks += u64::from(se2_caged.is_some());
+        self.se2_caged_ticks += u64::from(se2_caged == Some(true));
         if team_claims && closure.first_established_s.is_none() {
             closure.first_established_s = Some(t);
         }
@@ -406,7 +431,8 @@ impl Monitor {
         if closure.first_established_s.is_some() && self.time_to_goal.is_none() {
             self.ticks_since_first += 1;
             self.caged_since_first += u64::from(caged);
-            self.se2_caged_since_first += u64::from(se2_caged);
+            self.se2_checked_since_first += u64::from(se2_caged.is_some());
+            self.se2_caged_since_first += u64::from(se2_caged == Some(true));
             if !caged && !excused {
                 self.unexcused_uncaged += 1;
             }
@@ -465,7 +491,7 @@ impl Monitor {
         }
     }
 
-    fn trace_row(&self, w: &WorldState, t: f64, caged: bool, se2_caged: bool) -> TraceRow {
+    fn trace_row(&self, w: &WorldState, t: f64, caged: bool, se2_caged: Option<bool>) -> TraceRow {
         let statuses = &self.statuses;
         TraceRow {
             t,
@@ -511,7 +537,7 @@ impl Monitor {
             (w.object_pose.position() - self.goal).length(),
             100.0 * self.claimed_ticks as f64 / monitored,
             100.0 * self.caged_ticks as f64 / monitored,
-            100.0 * self.se2_caged_ticks as f64 / monitored,
+            100.0 * self.se2_caged_ticks as f64 / self.se2_checked_ticks.max(1) as f64,
             modes.join(" ")
         ))
     }
@@ -537,8 +563,14 @@ impl Monitor {
             }
         };
         closure.true_fraction_since_first = since_first(self.caged_since_first);
-        closure.se2_true_fraction = self.se2_caged_ticks as f64 / monitored;
-        closure.se2_true_fraction_since_first = since_first(self.se2_caged_since_first);
+        closure.se2_true_fraction =
+            self.se2_caged_ticks as f64 / self.se2_checked_ticks.max(1) as f64;
+        closure.se2_true_fraction_since_first = if self.se2_checked_since_first > 0 {
+            self.se2_caged_since_first as f64 / self.se2_checked_since_first as f64
+        } else {
+            0.0
+        };
+        closure.se2_checked_ticks = self.se2_checked_ticks;
         let agents = (0..self.n)
             .map(|i| {
                 agent_entry(

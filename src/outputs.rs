@@ -47,10 +47,11 @@ pub fn print_summary(report: &Report, out: &Path) {
         report.closure.soundness_violations
     );
     println!(
-        "SE(2) (rotation free, {} slices of {:.1}°, margin {:.1} mm): caged {:.1}% of ticks ({:.1}% since first closure)",
+        "SE(2) (rotation free, {} slices of {:.1}°, margin {:.1} mm, every {}th monitored tick): caged {:.1}% of checked ticks ({:.1}% since first closure)",
         report.closure.se2_resolution.slices,
         report.closure.se2_resolution.slice_width_deg,
         1e3 * report.closure.se2_resolution.margin_m,
+        report.closure.se2_resolution.every_monitored_ticks,
         100.0 * report.closure.se2_true_fraction,
         100.0 * report.closure.se2_true_fraction_since_first
     );

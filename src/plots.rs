@@ -156,15 +156,15 @@ pub fn trajectory_svg(
         ))?
         .label("object")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], BLACK));
-    // The truth along the object's path: caged even when free to rotate (SE(2)), caged only
-    // at its true orientation, or not caged.
+    // The truth along the object's path, on the ticks the SE(2) check ran: caged even when
+    // free to rotate (SE(2)), caged only at its true orientation, or not caged.
     type Pick = fn(&TraceRow) -> bool;
     let verdicts: [(&str, RGBColor, Pick); 3] = [
-        ("caged in SE(2)", GREEN, |r| r.se2_caged),
+        ("caged in SE(2)", GREEN, |r| r.se2_caged == Some(true)),
         ("caged at fixed θ only", RGBColor(255, 140, 0), |r| {
-            r.caged && !r.se2_caged
+            r.caged && r.se2_caged == Some(false)
         }),
-        ("not caged", RED, |r| !r.caged),
+        ("not caged", RED, |r| !r.caged && r.se2_caged.is_some()),
     ];
     for (label, c, pick) in verdicts {
         chart

@@ -71,13 +71,17 @@ pub struct ClosureStats {
     pub monitored_ticks: u64,
     /// Truth is checked on every this-many-th physics tick.
     pub monitor_every_ticks: u64,
-    /// Share of monitored ticks on which the SE(2) check found the object caged even when
-    /// free to rotate as well as translate (sound: never more than `true_fraction`).
+    /// Share of SE(2)-checked ticks on which the SE(2) check found the object caged even when
+    /// free to rotate as well as translate (sound: a checked tick is never SE(2)-caged when
+    /// it is not caged at its orientation).
     #[serde(default)]
     pub se2_true_fraction: f64,
-    /// From first closure to the end (or goal): share of monitored ticks caged in SE(2).
+    /// From first closure to the end (or goal): share of SE(2)-checked ticks caged in SE(2).
     #[serde(default)]
     pub se2_true_fraction_since_first: f64,
+    /// Monitored ticks the SE(2) check ran on (every `se2_resolution.every_monitored_ticks`-th).
+    #[serde(default)]
+    pub se2_checked_ticks: u64,
     /// The SE(2) check's orientation resolution.
     #[serde(default)]
     pub se2_resolution: Se2Resolution,
@@ -91,14 +95,18 @@ pub struct Se2Resolution {
     pub slice_width_deg: f64,
     /// ε (m): gaps narrower than about 2ε may be read as open (never the other way).
     pub margin_m: f64,
+    /// The check runs on every this-many-th monitored tick.
+    #[serde(default)]
+    pub every_monitored_ticks: u64,
 }
 
 impl Se2Resolution {
-    pub fn new(slices: usize, circumradius: f64) -> Self {
+    pub fn new(slices: usize, circumradius: f64, every_monitored_ticks: u64) -> Self {
         Self {
             slices,
             slice_width_deg: 360.0 / slices.max(1) as f64,
             margin_m: caging_core::se2::slice_margin(circumradius, slices),
+            every_monitored_ticks,
         }
     }
 }
@@ -211,8 +219,8 @@ pub struct TraceRow {
     pub robots: Vec<TraceRobot>,
     /// The truth monitor's verdict on this tick.
     pub caged: bool,
-    /// The SE(2) check's verdict: caged even if the object may rotate.
-    pub se2_caged: bool,
+    /// The SE(2) check's verdict (caged even if the object may rotate), on the ticks it ran.
+    pub se2_caged: Option<bool>,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -253,7 +261,11 @@ pub fn write_trace(path: &Path, robots: usize, rows: &[TraceRow]) -> anyhow::Res
                 u8::from(r.closed)
             )?;
         }
-        writeln!(out, ",{},{}", u8::from(row.caged), u8::from(row.se2_caged))?;
+        // An empty se2_caged cell: the SE(2) check did not run on that tick.
+        match row.se2_caged {
+            Some(se2) => writeln!(out, ",{},{}", u8::from(row.caged), u8::from(se2))?,
+            None => writeln!(out, ",{},", u8::from(row.caged))?,
+        }
     }
     out.flush()?;
     Ok(())

@@ -350,13 +350,13 @@ fn ring_world(resolved: &ResolvedScenario, tick: u64, gap: bool) -> WorldState {
 #[test]
 fn a_ring_the_object_can_spin_in_is_caged_in_se2_and_an_open_ring_is_not() {
     let resolved = scenario(8);
-    let mut monitor = Monitor::new(&resolved, &[], RunMode::Lockstep);
+    let mut monitor = Monitor::new(&resolved, &[], RunMode::Lockstep).with_se2_every(1);
     let all = [true; 8];
     look(&mut monitor, ring_world(&resolved, 0, false), &[], &all);
     look(&mut monitor, ring_world(&resolved, 10, true), &[], &all);
     look(&mut monitor, ring_world(&resolved, 20, false), &[], &all);
-    let se2: Vec<bool> = monitor.trace().iter().map(|r| r.se2_caged).collect();
-    assert_eq!(se2, [true, false, true]);
+    let se2: Vec<Option<bool>> = monitor.trace().iter().map(|r| r.se2_caged).collect();
+    assert_eq!(se2, [Some(true), Some(false), Some(true)]);
     let r = report(&monitor, &resolved);
     assert_eq!(r.closure.se2_true_fraction, 2.0 / 3.0);
     assert_eq!(r.closure.se2_resolution.slices, SE2_SLICES);
@@ -366,14 +366,14 @@ fn a_ring_the_object_can_spin_in_is_caged_in_se2_and_an_open_ring_is_not() {
         monitor
             .trace()
             .iter()
-            .all(|row| row.caged || !row.se2_caged)
+            .all(|row| row.caged || row.se2_caged != Some(true))
     );
 }
 
 #[test]
 fn se2_fractions_count_from_first_closure() {
     let resolved = scenario(8);
-    let mut monitor = Monitor::new(&resolved, &[], RunMode::Lockstep);
+    let mut monitor = Monitor::new(&resolved, &[], RunMode::Lockstep).with_se2_every(1);
     let all = [true; 8];
     let claims = |stamp: u64, c: bool| -> Vec<AgentStatus> {
         (0..8).map(|i| status(i, 8, stamp, c)).collect()
@@ -401,6 +401,23 @@ fn se2_fractions_count_from_first_closure() {
     assert_eq!(r.closure.first_established_s, Some(0.01));
     assert_eq!(r.closure.se2_true_fraction, 2.0 / 3.0);
     assert_eq!(r.closure.se2_true_fraction_since_first, 0.5);
+}
+
+#[test]
+fn the_se2_check_runs_on_every_kth_monitored_tick_and_its_fractions_count_only_those() {
+    let resolved = scenario(8);
+    let mut monitor = Monitor::new(&resolved, &[], RunMode::Lockstep).with_se2_every(2);
+    let all = [true; 8];
+    // Ticks 0 and 2 are checked (caged, open); tick 1 is not.
+    look(&mut monitor, ring_world(&resolved, 0, false), &[], &all);
+    look(&mut monitor, ring_world(&resolved, 10, true), &[], &all);
+    look(&mut monitor, ring_world(&resolved, 20, true), &[], &all);
+    let se2: Vec<Option<bool>> = monitor.trace().iter().map(|r| r.se2_caged).collect();
+    assert_eq!(se2, [Some(true), None, Some(false)]);
+    let r = report(&monitor, &resolved);
+    assert_eq!(r.closure.se2_checked_ticks, 2);
+    assert_eq!(r.closure.se2_true_fraction, 0.5);
+    assert_eq!(r.closure.se2_resolution.every_monitored_ticks, 2);
 }
 
 #[test]
