@@ -389,7 +389,7 @@ impl Monitor {
         let bodies = footprints(w, &self.outline);
         let caged = caging_core::truth::object_caged_footprints(&self.object, pose, &bodies);
         // Caged in SE(2) implies caged at the true orientation: only then is it asked.
-        let se2_due = self.closure.monitored_ticks % self.se2_every == 0;
+        let se2_due = self.closure.monitored_ticks.is_multiple_of(self.se2_every);
         let se2_caged = se2_due.then(|| {
             caged
                 && caging_core::se2::object_caged_se2_footprints(
@@ -555,21 +555,18 @@ impl Monitor {
         let monitored = closure.monitored_ticks.max(1) as f64;
         closure.claimed_fraction = self.claimed_ticks as f64 / monitored;
         closure.true_fraction = self.caged_ticks as f64 / monitored;
-        let since_first = |ticks: u64| {
-            if self.ticks_since_first > 0 {
-                ticks as f64 / self.ticks_since_first as f64
+        let share = |ticks: u64, of: u64| {
+            if of > 0 {
+                ticks as f64 / of as f64
             } else {
                 0.0
             }
         };
-        closure.true_fraction_since_first = since_first(self.caged_since_first);
+        closure.true_fraction_since_first = share(self.caged_since_first, self.ticks_since_first);
         closure.se2_true_fraction =
             self.se2_caged_ticks as f64 / self.se2_checked_ticks.max(1) as f64;
-        closure.se2_true_fraction_since_first = if self.se2_checked_since_first > 0 {
-            self.se2_caged_since_first as f64 / self.se2_checked_since_first as f64
-        } else {
-            0.0
-        };
+        closure.se2_true_fraction_since_first =
+            share(self.se2_caged_since_first, self.se2_checked_since_first);
         closure.se2_checked_ticks = self.se2_checked_ticks;
         let agents = (0..self.n)
             .map(|i| {
