@@ -2,6 +2,7 @@
 //! per robot as one process group, supervises and records the run, injects faults on request,
 //! and writes the report, trace and plots (docs/architecture.md, section 7).
 
+pub mod campaign;
 pub mod exit_code;
 pub mod faults;
 pub mod group;

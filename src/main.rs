@@ -47,6 +47,10 @@ enum Cmd {
     /// Run many seeded `--chaos` trials and print the success rate, the worst detection time
     /// and any leftovers (a soak: not part of the test suite).
     Soak(caging::soak::SoakArgs),
+    /// Draw N scenarios from a documented, seeded distribution, run each in lockstep, and
+    /// print and write the success rate, the failures by cause and a plot of success against
+    /// team size and noise (not part of the test suite).
+    Campaign(caging::campaign::CampaignArgs),
     // The run's processes: the launcher starts its children as `caging world-sim ...` etc.,
     // so one binary built by `cargo run` is all a run needs. The same code is also built as
     // the standalone `world-sim`, `vision-stub` and `robot-agent` binaries.
@@ -127,6 +131,7 @@ fn main() -> ExitCode {
                 ExitCode::from(USAGE)
             }
         },
+        Cmd::Campaign(args) => ExitCode::from(caging::campaign::main(args)),
         Cmd::Report { recording, out } => ExitCode::from(report(&recording, out)),
         Cmd::WorldSim(args) => world_sim::cli::main(args),
         Cmd::VisionStub(args) => vision_stub::cli::main(args),

@@ -2,12 +2,13 @@
 //! prints the success rate, the worst detection time and anything left behind.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
-use crate::report::{Outcome, Report, RunMode};
+use crate::outcome::LOCKSTEP_WALL_FACTOR;
+use crate::report::{Outcome, ProcessEntry, Report, RunMode};
 
 #[derive(Debug, clap::Args)]
 pub struct SoakArgs {
@@ -73,11 +74,11 @@ fn outcome_name(outcome: Outcome) -> String {
         .unwrap_or_default()
 }
 
-fn process_alive(pid: i32) -> bool {
+pub(crate) fn process_alive(pid: i32) -> bool {
     std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| !s.contains(") Z "))
 }
 
-fn shm_with_prefix(prefix: &str) -> Vec<String> {
+pub(crate) fn shm_with_prefix(prefix: &str) -> Vec<String> {
     std::fs::read_dir("/dev/shm")
         .map(|d| {
             d.filter_map(|e| e.ok())
@@ -88,49 +89,156 @@ fn shm_with_prefix(prefix: &str) -> Vec<String> {
         .unwrap_or_default()
 }
 
+/// What a finished run left behind: its shared-memory files and its still-living processes.
+pub(crate) fn leftovers(run_id: &str, processes: &[ProcessEntry]) -> (Vec<String>, Vec<String>) {
+    let shm = shm_with_prefix(&format!("cg_{run_id}_"));
+    let alive = processes
+        .iter()
+        .filter(|p| process_alive(p.pid))
+        .map(|p| p.name.clone())
+        .collect();
+    (shm, alive)
+}
+
+/// The launcher's own wall-clock limit (a lockstep run ends itself by then) plus a margin:
+/// a `caging run` child still running after it is hung.
+pub(crate) fn hang_limit(time_limit_s: f64, mode: RunMode) -> Duration {
+    let own_limit = match mode {
+        RunMode::Realtime => time_limit_s,
+        RunMode::Lockstep => LOCKSTEP_WALL_FACTOR * time_limit_s + 30.0,
+    };
+    Duration::from_secs_f64(own_limit + 60.0)
+}
+
+/// How a `caging run` child ended.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct ChildEnd {
+    pub exit_code: Option<i32>,
+    /// It outlived its hang limit and was killed.
+    pub hung: bool,
+    /// Wall time from start to end (s).
+    pub wall_s: f64,
+}
+
+/// One `caging run` child process (a whole run: it starts and reaps its own group).
+pub(crate) struct LauncherChild {
+    child: Child,
+    started: Instant,
+    deadline: Instant,
+}
+
+impl LauncherChild {
+    /// Starts `exe run <args>` with stdout and stderr to `log` (or nowhere).
+    pub(crate) fn spawn<I, S>(
+        exe: &Path,
+        args: I,
+        log: Option<std::fs::File>,
+        hang_limit: Duration,
+    ) -> std::io::Result<Self>
+    where
+        I: IntoIterator<Item = S>,
+        S: AsRef<std::ffi::OsStr>,
+    {
+        let (stdout, stderr) = match log {
+            Some(file) => (Stdio::from(file.try_clone()?), Stdio::from(file)),
+            None => (Stdio::null(), Stdio::null()),
+        };
+        let child = Command::new(exe)
+            .arg("run")
+            .args(args)
+            .stdout(stdout)
+            .stderr(stderr)
+            .spawn()?;
+        let started = Instant::now();
+        Ok(Self {
+            child,
+            started,
+            deadline: started + hang_limit,
+        })
+    }
+
+    /// Its end, once it has ended; past the hang limit it is killed and reaped.
+    pub(crate) fn poll(&mut self) -> std::io::Result<Option<ChildEnd>> {
+        if let Some(status) = self.child.try_wait()? {
+            return Ok(Some(self.end(status.code(), false)));
+        }
+        if Instant::now() > self.deadline {
+            return Ok(Some(self.kill(true)));
+        }
+        Ok(None)
+    }
+
+    /// Waits for its end, polling as [`Self::poll`] does.
+    pub(crate) fn wait(mut self) -> std::io::Result<ChildEnd> {
+        loop {
+            if let Some(end) = self.poll()? {
+                return Ok(end);
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+
+    /// Asks it to stop as Ctrl-C would (SIGTERM): it stops and reaps its group and writes its
+    /// report.
+    pub(crate) fn terminate(&self) {
+        if let Ok(pid) = i32::try_from(self.child.id()) {
+            // SAFETY: kill(2) on the PID of our own child, which is not yet reaped (so the PID
+            // cannot have been reused); no memory is involved.
+            unsafe {
+                libc::kill(pid, libc::SIGTERM);
+            }
+        }
+    }
+
+    /// SIGKILLs and reaps it.
+    pub(crate) fn kill(&mut self, hung: bool) -> ChildEnd {
+        let _ = self.child.kill();
+        let code = self.child.wait().ok().and_then(|s| s.code());
+        self.end(code, hung)
+    }
+
+    fn end(&self, exit_code: Option<i32>, hung: bool) -> ChildEnd {
+        ChildEnd {
+            exit_code: if hung { None } else { exit_code },
+            hung,
+            wall_s: self.started.elapsed().as_secs_f64(),
+        }
+    }
+}
+
 fn run_trial(exe: &Path, args: &SoakArgs, seed: u64, time_limit_s: f64) -> anyhow::Result<Trial> {
     let dir = args.out.join(format!("trial-{seed:03}"));
     let _ = std::fs::remove_dir_all(&dir);
-    let mut child = Command::new(exe)
-        .arg("run")
-        .arg(&args.scenario)
-        .arg("--quiet")
-        .arg("--chaos")
-        .arg(format!("{seed}:{}", args.kills))
-        .arg("--out")
-        .arg(&dir)
-        .arg("--mode")
-        .arg(format!("{:?}", args.mode).to_lowercase())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()?;
+    let run_args: Vec<std::ffi::OsString> = vec![
+        args.scenario.clone().into(),
+        "--quiet".into(),
+        "--chaos".into(),
+        format!("{seed}:{}", args.kills).into(),
+        "--out".into(),
+        dir.clone().into(),
+        "--mode".into(),
+        format!("{:?}", args.mode).to_lowercase().into(),
+    ];
     // The launcher ends itself at the time limit; anything beyond it plus a margin is a hang.
-    let deadline = Instant::now() + Duration::from_secs_f64(time_limit_s + 60.0);
-    let mut hung = false;
-    let status = loop {
-        if let Some(status) = child.try_wait()? {
-            break Some(status);
-        }
-        if Instant::now() > deadline {
-            hung = true;
-            let _ = child.kill();
-            let _ = child.wait();
-            break None;
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    };
+    let end = LauncherChild::spawn(
+        exe,
+        run_args,
+        None,
+        Duration::from_secs_f64(time_limit_s + 60.0),
+    )?
+    .wait()?;
     // A report that is missing or does not parse leaves the trial failed ("no report").
     let report: Option<Report> = std::fs::read_to_string(dir.join("report.json"))
         .ok()
         .and_then(|t| serde_json::from_str(&t).ok());
     let mut trial = Trial {
         seed,
-        exit_code: status.and_then(|s| s.code()),
+        exit_code: end.exit_code,
         outcome: "no report".to_string(),
         goal_reached: false,
         caged_throughout: false,
         worst_detection_ms: None,
-        hung,
+        hung: end.hung,
         leftover_shm: Vec::new(),
         leftover_processes: Vec::new(),
     };
@@ -144,13 +252,7 @@ fn run_trial(exe: &Path, args: &SoakArgs, seed: u64, time_limit_s: f64) -> anyho
             .iter()
             .map(|f| f.detected_after_ms.unwrap_or(f64::INFINITY))
             .reduce(f64::max);
-        trial.leftover_shm = shm_with_prefix(&format!("cg_{}_", r.run_id));
-        trial.leftover_processes = r
-            .processes
-            .iter()
-            .filter(|p| process_alive(p.pid))
-            .map(|p| p.name.clone())
-            .collect();
+        (trial.leftover_shm, trial.leftover_processes) = leftovers(&r.run_id, &r.processes);
     }
     Ok(trial)
 }
