@@ -48,7 +48,8 @@ pub struct CampaignArgs {
     /// Exit 1 below this success rate (0 to 1; the goal is 0.98).
     #[arg(long, value_name = "RATE", default_value_t = 0.98, value_parser = parse_rate)]
     pub require: f64,
-    /// Keep run.mcap and trace.csv of successful trials too (failed ones keep them always).
+    /// Keep each trial's run.mcap and trace.csv (by default they are deleted once its report
+    /// is read: rerunning the trial's TOML in lockstep rebuilds them exactly).
     #[arg(long)]
     pub keep_recordings: bool,
 }
@@ -283,6 +284,7 @@ fn run(args: &CampaignArgs, out: &Path) -> anyhow::Result<CampaignSummary> {
     let mut running: Vec<Running> = Vec::new();
     let mut next = 0;
     let mut stop_by: Option<Instant> = None;
+    let mut failed_to_start: Option<anyhow::Error> = None;
     loop {
         if stop_by.is_none() && shutdown::termination_requested() {
             eprintln!(
@@ -294,8 +296,16 @@ fn run(args: &CampaignArgs, out: &Path) -> anyhow::Result<CampaignSummary> {
             }
             stop_by = Some(Instant::now() + INTERRUPT_GRACE);
         }
-        while stop_by.is_none() && next < args.trials && (running.len() as u64) < args.jobs {
-            running.push(start_trial(&exe, out, args.seed, next, &dist)?);
+        while stop_by.is_none()
+            && failed_to_start.is_none()
+            && next < args.trials
+            && (running.len() as u64) < args.jobs
+        {
+            match start_trial(&exe, out, args.seed, next, &dist) {
+                Ok(r) => running.push(r),
+                // The trials already running finish and are written; then the campaign fails.
+                Err(e) => failed_to_start = Some(e.context(format!("cannot start trial {next}"))),
+            }
             next += 1;
         }
         if running.is_empty() {
@@ -342,7 +352,10 @@ fn run(args: &CampaignArgs, out: &Path) -> anyhow::Result<CampaignSummary> {
         tracing::warn!("cannot draw success.svg: {e:#}");
     }
     print!("{text}");
-    Ok(summary)
+    match failed_to_start {
+        Some(e) => Err(e),
+        None => Ok(summary),
+    }
 }
 
 fn trial_name(index: u64) -> String {
@@ -435,8 +448,9 @@ fn finish_trial(out: &Path, r: &Running, end: ChildEnd, keep_recordings: bool) -
     } else {
         result.outcome.clone()
     };
-    if result.success && !keep_recordings {
-        // The scenario reruns it bit for bit; the recordings of 200 trials would fill the disk.
+    if !keep_recordings {
+        // The scenario reruns it bit for bit (lockstep), recording and all; the recordings of
+        // 200 trials would fill the disk (a failed 30-robot trial records about 200 MB).
         for file in ["run.mcap", "trace.csv"] {
             let _ = std::fs::remove_file(run_dir.join(file));
         }

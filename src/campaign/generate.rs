@@ -319,6 +319,7 @@ pub fn draw(seed: u64, index: u64, dist: &Distribution) -> Result<Draw, Generate
 
     let mut s = Scenario::from_toml(BASE, "the campaign's template").expect("the template parses");
     s.name = format!("campaign-{seed}-{index:03}");
+    s.description = format!("caging campaign --seed {seed}, trial {index}");
     s.seed = rng.next_u64() >> 32;
     s.time_limit_s = time_limit;
     s.object.shape = shape;
