@@ -124,7 +124,10 @@ pub struct TrialResult {
     /// The report's outcome, "no_report" or "hung".
     pub outcome: String,
     pub reason: String,
-    /// `success`, or what the failure counts under.
+    /// `success`, or what the failure counts under: the outcome, or
+    /// `goal_reached_not_caged_throughout`, `goal_reached_with_soundness_violations`,
+    /// `timeout_wall_clock` (lockstep's wall-clock guard ended it before its simulated time
+    /// limit), `no_report`, `hung`.
     pub cause: String,
     pub success: bool,
     pub exit_code: Option<i32>,
@@ -437,17 +440,7 @@ fn finish_trial(out: &Path, r: &Running, end: ChildEnd, keep_recordings: bool) -
         (result.leftover_shm, result.leftover_processes) =
             leftovers(&report.run_id, &report.processes);
     }
-    result.cause = if result.success {
-        "success".to_string()
-    } else if result.outcome == "goal_reached" {
-        if result.soundness_violations.unwrap_or(0) > 0 {
-            "goal_reached_with_soundness_violations".to_string()
-        } else {
-            "goal_reached_not_caged_throughout".to_string()
-        }
-    } else {
-        result.outcome.clone()
-    };
+    result.cause = cause_of(&result);
     if !keep_recordings {
         // The scenario reruns it bit for bit (lockstep), recording and all; the recordings of
         // 200 trials would fill the disk (a failed 30-robot trial records about 200 MB).
@@ -456,6 +449,25 @@ fn finish_trial(out: &Path, r: &Running, end: ChildEnd, keep_recordings: bool) -
         }
     }
     result
+}
+
+/// What a trial counts under: `success`, or its failure's cause.
+fn cause_of(t: &TrialResult) -> String {
+    if t.success {
+        "success".to_string()
+    } else if t.outcome == "goal_reached" {
+        if t.soundness_violations.unwrap_or(0) > 0 {
+            "goal_reached_with_soundness_violations".to_string()
+        } else {
+            "goal_reached_not_caged_throughout".to_string()
+        }
+    } else if t.outcome == "timeout" && t.sim_time_s.is_some_and(|s| s < t.params.time_limit_s) {
+        // Ended before its simulated time limit: the launcher's wall-clock guard on lockstep
+        // (a group too slow for this machine's load), not the scenario's time limit.
+        "timeout_wall_clock".to_string()
+    } else {
+        t.outcome.clone()
+    }
 }
 
 fn print_progress(results: &[TrialResult], total: u64) {
@@ -700,6 +712,22 @@ mod tests {
             leftover_shm: Vec::new(),
             leftover_processes: Vec::new(),
         }
+    }
+
+    #[test]
+    fn a_timeout_before_the_simulated_time_limit_counts_as_the_wall_clock_guard() {
+        let mut t = trial(0, 3, "timeout");
+        t.sim_time_s = Some(t.params.time_limit_s + 0.01);
+        assert_eq!(cause_of(&t), "timeout");
+        t.sim_time_s = Some(0.5 * t.params.time_limit_s);
+        assert_eq!(cause_of(&t), "timeout_wall_clock");
+        let mut t = trial(1, 3, "goal_reached");
+        t.soundness_violations = Some(2);
+        assert_eq!(cause_of(&t), "goal_reached_with_soundness_violations");
+        t.soundness_violations = Some(0);
+        assert_eq!(cause_of(&t), "goal_reached_not_caged_throughout");
+        assert_eq!(cause_of(&trial(2, 3, "infeasible")), "infeasible");
+        assert_eq!(cause_of(&trial(3, 3, "success")), "success");
     }
 
     #[test]

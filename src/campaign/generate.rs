@@ -21,6 +21,8 @@ pub const MAX_BEARING_STD_RAD: f64 = 0.01;
 pub const MAX_DROPOUT: f64 = 0.2;
 /// Largest aspect (diameter over least width) of a thin object.
 pub const MAX_ASPECT: f64 = 10.0;
+/// Teams larger than this run their agents at 10 ms periods (2 ms budgets) instead of 5 ms.
+pub const LARGE_TEAM: usize = 16;
 /// Gap kept between the object and the witness ring of robots (m).
 const WITNESS_STANDOFF_M: f64 = 0.05;
 /// Object orientations (rad, about the start) at which the witness ring must cage it.
@@ -51,6 +53,7 @@ campaign with the same seed are the same scenarios):
              are closer than 0.1 m; a start that still overlaps is widened again (counted)
   goal       1-2.5 m away in a uniform direction, tolerance 0.1 m
   time limit 60 s + 20 s per metre to the goal + 5 s per metre of approach (or --time-limit)
+  agents     5 ms periods; teams of more than 16 at 10 ms (2 ms budgets), as large-32.toml
   controller every key at its default (the margins are the controller's to derive)";
 
 /// Stable across crate versions (the campaign's seeds must keep meaning the same scenarios):
@@ -330,6 +333,12 @@ pub fn draw(seed: u64, index: u64, dist: &Distribution) -> Result<Draw, Generate
     s.robots.count = n;
     s.robots.footprint = footprint;
     s.robots.kinematics = kinematics;
+    if n > LARGE_TEAM {
+        // As scenarios/large-32.toml: big teams run their loops at half the rate, which
+        // halves a lockstep trial's work.
+        s.agents.period_ms = 10.0;
+        s.agents.budget_ms = 2.0;
+    }
     let p = &mut s.perception;
     p.mode = perception;
     p.position_std_m = round_to(noise_level * MAX_POSITION_STD_M, 1e-5);
@@ -642,6 +651,10 @@ mod tests {
         let p = |d: &Draw| d.params.clone();
         let ns: Vec<usize> = draws.iter().map(|d| p(d).robots).collect();
         assert!(ns.iter().all(|n| (3..=64).contains(n)));
+        for d in &draws {
+            let large = d.params.robots > LARGE_TEAM;
+            assert_eq!(d.scenario.agents.period_ms, if large { 10.0 } else { 5.0 });
+        }
         assert!(ns.iter().any(|&n| n <= 4), "small teams");
         assert!(ns.iter().any(|&n| n >= 40), "large teams");
         for kind in [ObjectKind::Regular, ObjectKind::Convex, ObjectKind::Thin] {
