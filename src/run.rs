@@ -11,7 +11,7 @@ use caging_runtime::clock::monotonic_ns;
 use caging_runtime::liveliness::{self, clean_stale_runs};
 use caging_runtime::lockstep::{self, Follower, Role};
 use caging_runtime::ports::Sample;
-use caging_runtime::stats::{AgentStats, WorldSimStats, read_stats};
+use caging_runtime::stats::{AgentStats, ProcessCpu, ThreadCpu, WorldSimStats, read_stats};
 use caging_runtime::{
     AgentStatus, Control, Estimate, IpcNode, Limits, ResolvedScenario, RunNamespace, Subscriber,
     Topic, WorldState, create_node, shutdown,
@@ -24,7 +24,9 @@ use crate::observation::{Look, Observation, RunEnd};
 use crate::outcome::{InfraDeath, RunFacts, decide};
 use crate::outputs::{print_summary, write_outputs};
 use crate::recording::Recorder;
-use crate::report::{Outcome, ProcessEntry, Report, RunMode};
+use crate::report::{
+    CpuTable, Outcome, ProcessCpuRow, ProcessEntry, Report, ReportWithCpu, RunMode,
+};
 use crate::supervisor::Supervisor;
 
 pub struct RunOptions {
@@ -470,6 +472,8 @@ impl<'a> Live<'a> {
             )?;
         }
         attach_file(&self.recorder, &world_sim_stats_path(out), "world-sim.json")?;
+        let launcher_cpu = ProcessCpu::of_this_process();
+        let mut cpu = cpu_table(&self.supervisor, &agents, world_sim.as_ref(), launcher_cpu);
         let end_observation = Observation::End {
             now_ns: self.now_ns,
             end: end.clone(),
@@ -481,6 +485,13 @@ impl<'a> Live<'a> {
             .monitor
             .report(&options.resolved, &end, &agents, world_sim)?;
         write_outputs(out, &options.resolved, &report, self.monitor.trace())?;
+        cpu.group_per_sim_s =
+            (report.sim_time_s > 0.0).then(|| cpu.group_total_s / report.sim_time_s);
+        ReportWithCpu {
+            report: &report,
+            cpu: &cpu,
+        }
+        .write(&out.join("report.json"))?;
         Ok(report)
     }
 }
@@ -514,6 +525,53 @@ fn open_recorder(options: &RunOptions, run_id: &str, start_ns: u64) -> anyhow::R
         &serde_json::to_vec_pretty(&options.faults)?,
     )?;
     Ok(recorder)
+}
+
+/// Each child's CPU time as `wait4` gave it when it was reaped, with its threads from its stats
+/// file where it wrote one, and the launcher's own.
+fn cpu_table(
+    supervisor: &Supervisor,
+    agents: &[Option<AgentStats>],
+    world_sim: Option<&WorldSimStats>,
+    launcher: ProcessCpu,
+) -> CpuTable {
+    let threads_of = |name: &str| -> Vec<ThreadCpu> {
+        let reported = if name == "world-sim" {
+            world_sim.and_then(|w| w.cpu.as_ref())
+        } else {
+            agents
+                .iter()
+                .flatten()
+                .find(|a| a.name == name)
+                .and_then(|a| a.cpu.as_ref())
+        };
+        reported.map(|c| c.threads.clone()).unwrap_or_default()
+    };
+    let mut processes: Vec<ProcessCpuRow> = supervisor
+        .children()
+        .iter()
+        .filter_map(|c| {
+            let (user_s, system_s) = c.cpu_s?;
+            Some(ProcessCpuRow {
+                name: c.name.clone(),
+                user_s,
+                system_s,
+                threads: threads_of(&c.name),
+            })
+        })
+        .collect();
+    processes.push(ProcessCpuRow {
+        name: "launcher".to_string(),
+        user_s: launcher.user_s,
+        system_s: launcher.system_s,
+        threads: launcher.threads,
+    });
+    let group_total_s = processes.iter().map(|p| p.user_s + p.system_s).sum();
+    CpuTable {
+        processes,
+        group_total_s,
+        group_per_sim_s: None,
+    }
 }
 
 fn process_entries(supervisor: &Supervisor) -> Vec<ProcessEntry> {

@@ -4,7 +4,7 @@
 //! so if the launcher dies by any means its children die with it. Children are signalled by
 //! their own PIDs only, and every one is reaped.
 
-use std::os::unix::process::CommandExt;
+use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
@@ -15,6 +15,10 @@ pub struct ChildProcess {
     pub exit: Option<ExitStatus>,
     /// Stopped by SIGSTOP (a stall fault) and not yet continued.
     pub stalled: bool,
+    /// CPU time (user, system) in seconds the child used, known once it is reaped.
+    pub cpu_s: Option<(f64, f64)>,
+    /// `wait4` failed: the child cannot be reaped by us (never expected).
+    reap_failed: bool,
 }
 
 impl ChildProcess {
@@ -24,6 +28,35 @@ impl ChildProcess {
 
     pub fn running(&self) -> bool {
         self.exit.is_none()
+    }
+
+    /// Reaps the child if it has exited (or, with `block`, once it does) with `wait4`, which
+    /// also gives the CPU time it used; records both.
+    fn try_reap(&mut self, block: bool) -> Option<ExitStatus> {
+        if self.exit.is_some() || self.reap_failed {
+            return None;
+        }
+        let mut status = 0;
+        let flags = if block { 0 } else { libc::WNOHANG };
+        // SAFETY: wait4 on our own unreaped child's PID, writing into locals we own.
+        let (pid, usage) = unsafe {
+            let mut usage: libc::rusage = std::mem::zeroed();
+            let pid = libc::wait4(self.pid(), &mut status, flags, &mut usage);
+            (pid, usage)
+        };
+        if pid == self.pid() {
+            let status = ExitStatus::from_raw(status);
+            self.exit = Some(status);
+            self.cpu_s = Some((
+                caging_runtime::stats::timeval_s(usage.ru_utime),
+                caging_runtime::stats::timeval_s(usage.ru_stime),
+            ));
+            Some(status)
+        } else {
+            // 0: still running; -1: not ours to wait for any more (ECHILD), give up on it.
+            self.reap_failed = pid < 0;
+            None
+        }
     }
 }
 
@@ -95,6 +128,8 @@ impl Supervisor {
             child,
             exit: None,
             stalled: false,
+            cpu_s: None,
+            reap_failed: false,
         });
         Ok(pid)
     }
@@ -112,9 +147,8 @@ impl Supervisor {
         let mut exited = Vec::new();
         for c in &mut self.children {
             if c.exit.is_none()
-                && let Ok(Some(status)) = c.child.try_wait()
+                && let Some(status) = c.try_reap(false)
             {
-                c.exit = Some(status);
                 exited.push((c.name.clone(), status));
             }
         }
@@ -127,13 +161,10 @@ impl Supervisor {
         let c = self.children.iter_mut().find(|c| c.name == name)?;
         let deadline = Instant::now() + timeout;
         while c.exit.is_none() && Instant::now() < deadline {
-            match c.child.try_wait() {
-                Ok(Some(status)) => {
-                    c.exit = Some(status);
-                    return Some(status);
-                }
-                Ok(None) => std::thread::sleep(Duration::from_micros(200)),
-                Err(_) => return None,
+            match c.try_reap(false) {
+                Some(status) => return Some(status),
+                None if c.reap_failed => return None,
+                None => std::thread::sleep(Duration::from_micros(200)),
             }
         }
         None
@@ -182,7 +213,7 @@ impl Supervisor {
             if c.exit.is_none() {
                 tracing::warn!(child = %c.name, "did not stop on SIGTERM; killing it");
                 let _ = c.child.kill();
-                c.exit = c.child.wait().ok();
+                c.try_reap(true);
             }
         }
     }

@@ -6,7 +6,8 @@
 //!    UDP on loopback, and an in-process crossbeam channel as the floor;
 //! 2. sense to actuate inside the real process group (`caging run`) for n = 3, 8, 32;
 //! 3. agent loop timing at 1 kHz / 200 µs budget with and without SCHED_FIFO;
-//! 4. the controller's step cost against object edges m and team size n.
+//! 4. the controller's step cost against object edges m and team size n;
+//! 5. the whole group's CPU per simulated second in realtime at n = 3, 8, 32 (and 64).
 //!
 //! Ratios measured in the same run are the headline, since absolute times move with the
 //! machine and its load.
@@ -26,7 +27,7 @@ use std::time::Instant;
 use anyhow::Context;
 use serde::Serialize;
 
-pub use loops::{ControlStepResult, LoopResult, SenseResult};
+pub use loops::{ControlStepResult, GroupResult, LoopResult, SenseResult};
 pub use plots::PALETTE;
 pub use transport::{PeerArgs, TransportResult, peer_main};
 
@@ -42,7 +43,7 @@ pub struct BenchArgs {
     /// Samples per transport case (overrides the --quick / full default). For tests.
     #[arg(long, hide = true)]
     pub samples: Option<u64>,
-    /// Comma-separated sections to run: transport, sense, loops, step (default: all).
+    /// Comma-separated sections to run: transport, sense, loops, step, group (default: all).
     #[arg(long, hide = true, value_delimiter = ',')]
     pub sections: Vec<String>,
 }
@@ -72,6 +73,8 @@ pub struct BenchReport {
     pub sense_to_actuate: Vec<SenseResult>,
     pub loops: Vec<LoopResult>,
     pub control_step: Vec<ControlStepResult>,
+    /// The whole group's CPU per simulated second (realtime).
+    pub group: Vec<GroupResult>,
 }
 
 fn machine() -> Machine {
@@ -122,6 +125,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<i32> {
         sense_to_actuate: Vec::new(),
         loops: Vec::new(),
         control_step: Vec::new(),
+        group: Vec::new(),
     };
     if wants(&args, "transport") {
         eprintln!("bench: transport ({samples} samples per case)");
@@ -139,6 +143,10 @@ pub fn run(args: BenchArgs) -> anyhow::Result<i32> {
     if wants(&args, "loops") {
         eprintln!("bench: agent loops at 1 kHz, 200 µs budget");
         report.loops = loops::agent_loops(args.quick, &out)?;
+    }
+    if wants(&args, "group") {
+        eprintln!("bench: whole group CPU (realtime)");
+        report.group = loops::whole_group(args.quick, &out)?;
     }
     report.wall_time_s = started.elapsed().as_secs_f64();
 
@@ -201,31 +209,38 @@ fn print_table(r: &BenchReport) {
     if !r.sense_to_actuate.is_empty() {
         println!("\n== sense to actuate: truth published -> control received by world-sim (µs) ==");
         println!(
-            "{:<10} {:>3} {:<10} {:>7} {:>9} {:>9} {:>9} {:>10} {:>10} {:>8}",
+            "{:<10} {:>3} {:<10} {:<8} {:>7} {:>9} {:>9} {:>9} {:>10} {:>10} {:>8} {:>9} {:>9}",
             "scenario",
             "n",
             "variant",
+            "trigger",
             "period",
             "p50",
             "p99",
             "max",
             "cfg lat",
             "p99-lat",
-            "samples"
+            "samples",
+            "est>ctl99",
+            "agent-pipe99"
         );
         for s in &r.sense_to_actuate {
+            let opt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.0}"));
             println!(
-                "{:<10} {:>3} {:<10} {:>5.1}ms {:>9.0} {:>9.0} {:>9.0} {:>8.1}ms {:>10.0} {:>8}",
+                "{:<10} {:>3} {:<10} {:<8} {:>5.1}ms {:>9.0} {:>9.0} {:>9.0} {:>8.1}ms {:>10.0} {:>8} {:>9} {:>9}",
                 s.scenario,
                 s.n,
                 s.variant,
+                s.trigger,
                 s.period_ms,
                 s.p50_us,
                 s.p99_us,
                 s.max_us,
                 s.configured_latency_ms,
                 s.p99_minus_latency_us,
-                s.samples
+                s.samples,
+                opt(s.estimate_to_control_p99_us),
+                opt(s.agent_pipeline_p99_us)
             );
             if let Some(e) = &s.error {
                 println!("    error: {e}");
@@ -264,6 +279,33 @@ fn print_table(r: &BenchReport) {
             }
         }
     }
+    if !r.group.is_empty() {
+        println!("\n== whole group, realtime: CPU per simulated second ==");
+        println!(
+            "{:<10} {:>3} {:<8} {:>7} {:>7} {:>7} {:>8} {:>6} {:>10}  top consumers (CPU s)",
+            "scenario", "n", "trigger", "sim s", "wall s", "goal s", "CPU s", "cores", "late p99"
+        );
+        for g in &r.group {
+            let top: Vec<String> = g.top.iter().map(|(n, s)| format!("{n} {s:.2}")).collect();
+            println!(
+                "{:<10} {:>3} {:<8} {:>7.1} {:>7.1} {:>7} {:>8.2} {:>6.2} {:>8.0}µs  {}",
+                g.scenario,
+                g.n,
+                g.trigger,
+                g.sim_time_s,
+                g.wall_time_s,
+                g.time_to_goal_s
+                    .map_or("-".to_string(), |t| format!("{t:.1}")),
+                g.group_cpu_s,
+                g.cores,
+                g.wake_late_p99_us,
+                top.join(", ")
+            );
+            if let Some(e) = &g.error {
+                println!("    note: {e}");
+            }
+        }
+    }
     println!("\nwall time {:.0} s", r.wall_time_s);
 }
 
@@ -282,7 +324,7 @@ mod tests {
 
     #[test]
     fn no_section_list_runs_every_section() {
-        for section in ["transport", "sense", "loops", "step"] {
+        for section in ["transport", "sense", "loops", "step", "group"] {
             assert!(wants(&args(&[]), section));
         }
     }

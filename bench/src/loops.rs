@@ -11,6 +11,7 @@ use caging_core::{
     RobotShape,
 };
 use caging_runtime::Scenario;
+use caging_runtime::scenario::AgentTrigger;
 use glam::DVec2;
 use serde::Serialize;
 use serde_json::Value;
@@ -32,6 +33,12 @@ pub struct SenseResult {
     /// `configured` (the shipped perception latency and camera rate) or `pipeline`
     /// (latency 0, camera rate = world rate: the transport and scheduling chain alone).
     pub variant: String,
+    /// `agents.trigger`: `estimate` (event-driven) or `period`.
+    pub trigger: String,
+    /// Worst agent's p99 of estimate publish → Control publish (µs), from its stats file.
+    pub estimate_to_control_p99_us: Option<f64>,
+    /// Worst agent's p99 of truth → Control publish less the modelled latency (µs).
+    pub agent_pipeline_p99_us: Option<f64>,
     pub period_ms: f64,
     pub configured_latency_ms: f64,
     pub camera_rate_hz: f64,
@@ -152,8 +159,15 @@ pub fn sense_to_actuate(quick: bool, out: &Path) -> anyhow::Result<Vec<SenseResu
     let secs = if quick { 4.0 } else { 15.0 };
     let mut results = Vec::new();
     for index in 0..SCENARIOS.len() {
-        for variant in ["configured", "pipeline"] {
+        for (variant, trigger) in [
+            ("configured", AgentTrigger::Estimate),
+            ("configured", AgentTrigger::Period),
+            ("pipeline", AgentTrigger::Estimate),
+            ("pipeline", AgentTrigger::Period),
+        ] {
             let mut s = base(index, secs)?;
+            s.agents.trigger = trigger;
+            let trigger_name = trigger_name(trigger);
             if variant == "pipeline" {
                 // No modelled camera delay, a frame every physics tick: what is left is the
                 // chain of processes and their wake-ups.
@@ -168,12 +182,15 @@ pub fn sense_to_actuate(quick: bool, out: &Path) -> anyhow::Result<Vec<SenseResu
                 .iter()
                 .map(|t| t.period_ms)
                 .fold(0.0, f64::max);
-            let dir = out.join(format!("sense-{}-{variant}", s.name));
-            eprintln!("  sense n = {n} {variant} ({secs} s)");
+            let dir = out.join(format!("sense-{}-{variant}-{trigger_name}", s.name));
+            eprintln!("  sense n = {n} {variant} trigger {trigger_name} ({secs} s)");
             let mut r = SenseResult {
                 scenario: s.name.clone(),
                 n,
                 variant: variant.into(),
+                trigger: trigger_name.into(),
+                estimate_to_control_p99_us: None,
+                agent_pipeline_p99_us: None,
                 period_ms,
                 configured_latency_ms: latency_ms,
                 camera_rate_hz: s.perception.rate_hz,
@@ -198,11 +215,147 @@ pub fn sense_to_actuate(quick: bool, out: &Path) -> anyhow::Result<Vec<SenseResu
                     r.p99_minus_latency_us = r.p99_us - latency_ms * 1e3;
                     r.outcome = report["outcome"].as_str().unwrap_or("").into();
                     r.error = run_error(&report, &dir);
+                    let agents = agent_stats(&dir, n);
+                    r.estimate_to_control_p99_us = worst(&agents, "estimate_to_control_us");
+                    r.agent_pipeline_p99_us = worst(&agents, "pipeline_us");
                 }
                 Err(e) => r.error = Some(format!("{e:#}")),
             }
             results.push(r);
         }
+    }
+    Ok(results)
+}
+
+fn trigger_name(trigger: AgentTrigger) -> &'static str {
+    match trigger {
+        AgentTrigger::Estimate => "estimate",
+        AgentTrigger::Period => "period",
+    }
+}
+
+/// The agents' stats files of a run (those that wrote one).
+fn agent_stats(dir: &Path, n: usize) -> Vec<Value> {
+    (0..n)
+        .filter_map(|i| {
+            let text = std::fs::read_to_string(dir.join(format!("agents/robot-{i}.json"))).ok()?;
+            serde_json::from_str(&text).ok()
+        })
+        .collect()
+}
+
+/// The largest p99 of `field` over the agents that recorded it.
+fn worst(agents: &[Value], field: &str) -> Option<f64> {
+    agents
+        .iter()
+        .filter_map(|a| a[field]["p99"].as_f64())
+        .reduce(f64::max)
+}
+
+/// The whole group's CPU in realtime, one run per team size.
+#[derive(Debug, Clone, Serialize)]
+pub struct GroupResult {
+    pub scenario: String,
+    pub n: usize,
+    pub trigger: String,
+    pub sim_time_s: f64,
+    pub wall_time_s: f64,
+    pub time_to_goal_s: Option<f64>,
+    /// Every process's user + system CPU (s), the launcher included.
+    pub group_cpu_s: f64,
+    /// `group_cpu_s` per simulated second: the cores the group kept busy on average.
+    pub cores: f64,
+    /// The largest consumers, process name and CPU seconds, largest first.
+    pub top: Vec<(String, f64)>,
+    /// Worst agent's wake-lateness p99 (µs).
+    pub wake_late_p99_us: f64,
+    pub run_dir: String,
+    pub outcome: String,
+    pub error: Option<String>,
+}
+
+/// The 64-robot scenario is read from the working directory when it is there (it is not one
+/// of the embedded scenarios yet).
+const LARGE_64: &str = "scenarios/large-64.toml";
+
+/// CPU per simulated second of the whole group at n = 3, 8, 32 and (when `scenarios/large-64.toml`
+/// is found) 64, realtime, for both agent triggers at n = 32.
+pub fn whole_group(quick: bool, out: &Path) -> anyhow::Result<Vec<GroupResult>> {
+    let mut cases: Vec<(Scenario, AgentTrigger)> = Vec::new();
+    for (name, text) in SCENARIOS {
+        // The scenario's own time limit: the run should end at the goal, not before.
+        let s = Scenario::from_toml(text, name).with_context(|| format!("scenario {name}"))?;
+        cases.push((s.clone(), AgentTrigger::Estimate));
+        if s.robots.count >= 32 {
+            cases.push((s, AgentTrigger::Period));
+        }
+    }
+    match std::fs::read_to_string(LARGE_64) {
+        Ok(text) => cases.push((
+            Scenario::from_toml(&text, "large-64").context("scenario large-64")?,
+            AgentTrigger::Estimate,
+        )),
+        Err(_) => eprintln!("  group: {LARGE_64} not found, n = 64 skipped"),
+    }
+    let mut results = Vec::new();
+    for (mut s, trigger) in cases {
+        if quick {
+            s.time_limit_s = s.time_limit_s.min(6.0);
+        }
+        s.agents.trigger = trigger;
+        let trigger_name = trigger_name(trigger);
+        let n = s.robots.count;
+        let dir = out.join(format!("group-{}-{trigger_name}", s.name));
+        eprintln!(
+            "  group n = {n} trigger {trigger_name} (up to {} s)",
+            s.time_limit_s
+        );
+        let mut r = GroupResult {
+            scenario: s.name.clone(),
+            n,
+            trigger: trigger_name.into(),
+            sim_time_s: 0.0,
+            wall_time_s: 0.0,
+            time_to_goal_s: None,
+            group_cpu_s: 0.0,
+            cores: 0.0,
+            top: Vec::new(),
+            wake_late_p99_us: 0.0,
+            run_dir: dir.display().to_string(),
+            outcome: String::new(),
+            error: None,
+        };
+        match run_scenario(&s, &dir) {
+            Ok(report) => {
+                r.sim_time_s = f(&report, &["sim_time_s"]);
+                r.wall_time_s = f(&report, &["wall_time_s"]);
+                r.time_to_goal_s = report["time_to_goal_s"].as_f64();
+                r.group_cpu_s = f(&report, &["cpu", "group_total_s"]);
+                r.cores = report["cpu"]["group_per_sim_s"].as_f64().unwrap_or(0.0);
+                let mut top: Vec<(String, f64)> = report["cpu"]["processes"]
+                    .as_array()
+                    .map(|ps| {
+                        ps.iter()
+                            .map(|p| {
+                                let name = p["name"].as_str().unwrap_or("?").to_string();
+                                (name, f(p, &["user_s"]) + f(p, &["system_s"]))
+                            })
+                            .collect()
+                    })
+                    .unwrap_or_default();
+                top.sort_by(|a, b| b.1.total_cmp(&a.1));
+                top.truncate(5);
+                r.top = top;
+                r.wake_late_p99_us = agent_stats(&dir, n)
+                    .iter()
+                    .map(|a| f(a, &["loop_summary", "wake_late_us", "p99"]))
+                    .fold(0.0, f64::max);
+                r.outcome = report["outcome"].as_str().unwrap_or("").into();
+                r.error = run_error(&report, &dir);
+            }
+            Err(e) => r.error = Some(format!("{e:#}")),
+        }
+        results.push(r);
     }
     Ok(results)
 }

@@ -387,8 +387,9 @@ impl Echo for OursEnd {
         let sub = self.ping_sub.as_mut().expect("peer side");
         iox_receive(self.wake.as_ref(), PEER_IDLE, || {
             let got = match sub {
-                OursSub::World(s) => s.latest()?.map(|w| w.tick),
-                OursSub::Control(s) => s.latest()?.map(|c| c.sequence),
+                // Validated in place, only the field read is copied (what raw iceoryx2 does).
+                OursSub::World(s) => s.latest_with(|w| w.tick)?,
+                OursSub::Control(s) => s.latest_with(|c| c.sequence)?,
             };
             Ok(got.map(|seq| (seq, monotonic_ns())))
         })

@@ -3,17 +3,19 @@
 //! Data flow per cycle (docs/architecture.md, section 1 "Processes and data flow"): newest
 //! `Estimate[i]` and teammates' `AgentStatus` in → [`Agent`]'s process step → `Control[i]` and
 //! `AgentStatus[i]` out. The driver (section 3) decides when a cycle runs: on the agent's
-//! period in realtime, on each due world tick in lockstep. In realtime the dead-node scanner
-//! (section 5) tells the agent which teammates died; in lockstep world-sim does, through
-//! vision-stub's acks.
+//! period in realtime, on each due world tick in lockstep. In realtime the host's dead-node
+//! watcher (world-sim's scanner, section 5) tells the agent which teammates died through its
+//! deaths service; in lockstep world-sim does, through vision-stub's acks.
 
 use std::path::PathBuf;
-use std::time::Duration;
 
 use caging_runtime::driver::{Driver, Exit, LoopConfig};
-use caging_runtime::lockstep::{self, Follower, Role};
-use caging_runtime::stats::{AgentStats, write_stats};
-use caging_runtime::watch::{DeadNodeScanner, NoPeers, PeerLiveness};
+use caging_runtime::lockstep::{self, Follower, Role, Wake};
+use caging_runtime::rt_loop::LatencyRecorder;
+use caging_runtime::scenario::AgentTrigger;
+use caging_runtime::stats::{AgentStats, ProcessCpu, write_stats};
+use caging_runtime::task::TimeBase;
+use caging_runtime::watch::{DeathNotices, NoPeers, PeerLiveness};
 use caging_runtime::{
     AgentStatus, Control, CycleContext, Estimate, IpcNode, Limits, MAX_ROBOTS, OpenError,
     PublishError, Publisher, ReceiveError, ResolvedScenario, RunNamespace, Subscriber, TaskPorts,
@@ -21,9 +23,6 @@ use caging_runtime::{
 };
 
 use crate::{Agent, AgentInputs, CycleOutput};
-
-/// How often the realtime scanner lists the run's nodes for dead teammates.
-const SCAN_PERIOD: Duration = Duration::from_millis(10);
 
 pub fn node_name(robot: usize) -> String {
     lockstep::agent_participant(robot)
@@ -39,6 +38,14 @@ pub struct AgentPorts {
     rejected_before: u64,
     /// Lockstep: statuses stamped at or after the cycle's tick, held for a later cycle.
     held: [Option<AgentStatus>; MAX_ROBOTS],
+    /// The estimate that arrived for this cycle (realtime): its publish and truth stamps.
+    fresh_estimate: Option<(u64, u64)>,
+    /// Realtime: estimate publish → Control publish, for each cycle that had a new estimate.
+    pub estimate_to_control: LatencyRecorder,
+    /// Realtime: truth stamp → Control publish, less the modelled perception latency.
+    pub pipeline: LatencyRecorder,
+    /// The perception latency the scenario models (ns), taken off `pipeline`.
+    modelled_latency_ns: u64,
 }
 
 impl AgentPorts {
@@ -47,6 +54,7 @@ impl AgentPorts {
         namespace: &RunNamespace,
         robot: usize,
         limits: Limits,
+        modelled_latency_ns: u64,
     ) -> Result<Self, OpenError> {
         Ok(Self {
             estimates: Subscriber::create(node, namespace, Topic::Estimate(robot as u32), limits)?,
@@ -55,6 +63,10 @@ impl AgentPorts {
             status_out: Publisher::create(node, namespace, Topic::Status)?,
             rejected_before: 0,
             held: [None; MAX_ROBOTS],
+            fresh_estimate: None,
+            estimate_to_control: LatencyRecorder::default(),
+            pipeline: LatencyRecorder::default(),
+            modelled_latency_ns,
         })
     }
 }
@@ -65,6 +77,9 @@ impl TaskPorts<Agent> for AgentPorts {
     fn receive(&mut self, cx: &CycleContext, input: &mut AgentInputs) -> Result<(), ReceiveError> {
         input.clear();
         input.estimate = self.estimates.latest()?;
+        self.fresh_estimate = input
+            .estimate
+            .map(|e| (e.publish_stamp_ns, e.truth_stamp_ns));
         if cx.tick.is_some() {
             let now = cx.now_ns;
             for slot in self.held.iter_mut() {
@@ -90,8 +105,21 @@ impl TaskPorts<Agent> for AgentPorts {
         Ok(())
     }
 
-    fn send(&mut self, _cx: &CycleContext, out: &mut CycleOutput) -> Result<(), PublishError> {
+    fn send(&mut self, cx: &CycleContext, out: &mut CycleOutput) -> Result<(), PublishError> {
         self.controls.publish(&out.control)?;
+        // In lockstep every stamp is the tick's time: nothing to measure.
+        if let (TimeBase::Wall, Some((published_ns, truth_ns))) =
+            (cx.time_base, self.fresh_estimate.take())
+        {
+            let sent_ns = caging_runtime::clock::monotonic_ns();
+            self.estimate_to_control
+                .record_ns(sent_ns.saturating_sub(published_ns));
+            self.pipeline.record_ns(
+                sent_ns
+                    .saturating_sub(truth_ns)
+                    .saturating_sub(self.modelled_latency_ns),
+            );
+        }
         self.status_out.publish(&out.status)
     }
 }
@@ -109,9 +137,20 @@ pub fn run(
     let limits = Limits::for_robots(n as u32);
     let name = node_name(robot);
     let node = create_node(namespace, &name)?;
-    let ports = AgentPorts::open(&node, namespace, robot, limits)?;
+    let modelled_latency_ns =
+        (resolved.latency_ticks as f64 * 1e9 / resolved.scenario.world.rate_hz).round() as u64;
+    let ports = AgentPorts::open(&node, namespace, robot, limits, modelled_latency_ns)?;
+    // Realtime, triggered by the estimate: vision-stub notifies this after publishing it.
+    let trigger = match resolved.scenario.agents.trigger {
+        AgentTrigger::Estimate if !lockstep => Some(Wake::create(
+            &node,
+            namespace,
+            &lockstep::estimate_participant(robot),
+        )?),
+        AgentTrigger::Estimate | AgentTrigger::Period => None,
+    };
     // In lockstep, world-sim alone decides who is lost (on a tick, the same in every run).
-    let (mut follower, scanner) = if lockstep {
+    let (mut follower, deaths) = if lockstep {
         let role = Role::Agent {
             robot,
             period_ticks: lockstep::agent_period_ticks(resolved)?[robot],
@@ -120,12 +159,12 @@ pub fn run(
         let follower = Follower::open(&node, namespace, role, rate_hz, limits)?;
         (Some(follower), None)
     } else {
-        let scanner = DeadNodeScanner::spawn(namespace.clone(), n, SCAN_PERIOD)?;
-        (None, Some(scanner))
+        (None, Some(DeathNotices::open(&node, namespace, limits)?))
     };
-    let driver = match &mut follower {
-        Some(follower) => Driver::Follow(follower),
-        None => Driver::Realtime,
+    let driver = match (&mut follower, &trigger) {
+        (Some(follower), _) => Driver::Follow(follower),
+        (None, Some(wake)) => Driver::Triggered(wake),
+        (None, None) => Driver::Realtime,
     };
     let agent = Agent::new(resolved, robot, driver.start_ns())?;
     let mut wired = Wired::new(agent, ports, AgentInputs::default(), CycleOutput::NONE);
@@ -136,13 +175,13 @@ pub fn run(
         rt: timing.rt_config(&resolved.scenario.agents),
         max_cycles: None,
     };
-    tracing::info!(agent = %name, period_ms = timing.period_ms, budget_ms = timing.budget_ms, lockstep, "loop starting");
-    let peers: &dyn PeerLiveness = match &scanner {
-        Some(scanner) => scanner,
+    tracing::info!(agent = %name, period_ms = timing.period_ms, budget_ms = timing.budget_ms, lockstep, triggered = trigger.is_some(), "loop starting");
+    let peers: &dyn PeerLiveness = match &deaths {
+        Some(deaths) => deaths,
         None => &NoPeers,
     };
     let end = driver.run(&mut wired, &config, peers)?;
-    drop(scanner);
+    let cpu = ProcessCpu::of_this_process();
 
     let summary = end.summary;
     tracing::info!(
@@ -162,6 +201,9 @@ pub fn run(
             rejected_statuses: wired.ports.statuses.rejected(),
             gaps_noticed: wired.task.gaps_noticed(),
             telemetry_overruns: end.telemetry_overruns,
+            cpu: Some(cpu),
+            estimate_to_control_us: wired.ports.estimate_to_control.percentiles_us(),
+            pipeline_us: wired.ports.pipeline.percentiles_us(),
         };
         write_stats(&path, &report)?;
     }

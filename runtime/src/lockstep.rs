@@ -21,6 +21,7 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
+use iceoryx2::prelude::FileDescriptorBased;
 use iceoryx2::prelude::ipc;
 use iceoryx2::service::port_factory::event::PortFactory;
 
@@ -49,6 +50,12 @@ pub const STARTUP_DEADLINE: Duration = Duration::from_secs(30);
 
 /// Default wall-clock time world-sim waits for a due agent's answer before counting it lost.
 pub const DEFAULT_STEP_DEADLINE: Duration = Duration::from_millis(1000);
+
+/// The wake-up vision-stub notifies (realtime) once it has published robot `i`'s estimate:
+/// an agent triggered by its estimate waits on it.
+pub fn estimate_participant(i: usize) -> String {
+    format!("estimate-{i}")
+}
 
 /// The wake-up name of robot `i`'s agent.
 pub fn agent_participant(i: usize) -> String {
@@ -171,7 +178,12 @@ impl Wake {
     /// Polls for [`SPIN`] first: the answer usually comes within microseconds, and waking a
     /// blocked process on an idle virtual CPU costs far more than that.
     pub fn wait(&self, timeout: Duration) -> Result<(), WaitError> {
-        let spin_until = Instant::now() + SPIN.min(timeout);
+        self.wait_spinning(timeout, SPIN)
+    }
+
+    /// As [`Wake::wait`], polling for `spin` (at most `timeout`) before it blocks.
+    pub fn wait_spinning(&self, timeout: Duration, spin: Duration) -> Result<(), WaitError> {
+        let spin_until = Instant::now() + spin.min(timeout);
         loop {
             match self.listener.try_wait(|_| {}) {
                 Ok(0) => {}
@@ -186,6 +198,44 @@ impl Wake {
         match self.listener.timed_wait(|_| {}, timeout) {
             Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
             Err(source) => Err(self.error(source)),
+        }
+    }
+
+    /// Sleeps until notified or until `deadline_ns` (CLOCK_MONOTONIC) and drains every pending
+    /// notification; says whether one came. Blocks in `ppoll` on the listener's descriptor, to
+    /// the nanosecond: the listener's own timed wait is a socket receive timeout, which Linux
+    /// rounds up to scheduler ticks (4 ms here), far too coarse for a loop's deadline. A
+    /// signal ends the wait early, without error.
+    pub fn wait_until(&self, deadline_ns: u64) -> Result<bool, WaitError> {
+        loop {
+            match self.listener.try_wait(|_| {}) {
+                Ok(0) => {}
+                Ok(_) => return Ok(true),
+                Err(source) => return Err(self.error(source)),
+            }
+            let left_ns = deadline_ns.saturating_sub(crate::clock::monotonic_ns());
+            if left_ns == 0 {
+                return Ok(false);
+            }
+            // SAFETY: the descriptor belongs to our listener, which outlives this call; ppoll
+            // only reads the one pollfd and the timespec we own.
+            let ready = unsafe {
+                let mut fd = libc::pollfd {
+                    fd: self.listener.file_descriptor().native_handle(),
+                    events: libc::POLLIN,
+                    revents: 0,
+                };
+                let timeout = libc::timespec {
+                    tv_sec: (left_ns / 1_000_000_000) as libc::time_t,
+                    tv_nsec: (left_ns % 1_000_000_000) as libc::c_long,
+                };
+                libc::ppoll(&mut fd, 1, &timeout, std::ptr::null())
+            };
+            // 0: the deadline passed; < 0: interrupted by a signal (asking us to stop: the
+            // caller checks the flag). Otherwise the listener is readable: drain it above.
+            if ready <= 0 {
+                return Ok(false);
+            }
         }
     }
 

@@ -34,6 +34,9 @@ pub enum Topic {
     Status,
     /// Lockstep acknowledgements ([`crate::samples::StepAck`]) of one stage.
     Lockstep(Stage),
+    /// Who is dead: the host's one dead-node watcher (world-sim's scan thread) publishes a
+    /// [`crate::samples::StepAck`] after every scan, `lost_mask` the agents found dead.
+    Deaths,
 }
 
 /// Who acknowledges a lockstep tick, on a service of its own.
@@ -54,6 +57,7 @@ impl Topic {
             Topic::Control(i) => format!("caging/control/{i}"),
             Topic::Status => "caging/status".to_string(),
             Topic::Lockstep(stage) => format!("caging/lockstep/{stage:?}").to_lowercase(),
+            Topic::Deaths => "caging/deaths".to_string(),
         }
     }
 }

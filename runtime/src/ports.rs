@@ -158,6 +158,14 @@ fn qos(topic: Topic) -> Qos {
             buffer: 2 * MAX_ROBOTS,
             max_buffer: 2 * MAX_ROBOTS,
         },
+        // One watcher publishes, every agent (plus launcher and tools) reads the newest.
+        Topic::Deaths => Qos {
+            max_publishers: 2,
+            max_subscribers: MAX_ROBOTS + 6,
+            max_nodes: MAX_ROBOTS + 8,
+            buffer: 4,
+            max_buffer: 16,
+        },
         Topic::Lockstep(_) => Qos {
             max_publishers: 2,
             max_subscribers: MAX_ROBOTS + 4,
@@ -365,6 +373,40 @@ impl<T: Sample> Subscriber<T> {
             }
         }
         Ok(None)
+    }
+
+    /// Zero-copy: drains everything received, validates each sample in place in shared memory,
+    /// and calls `f` on the newest valid one where it lies (older ones are released at once).
+    /// Returns what `f` returned, or `None` when nothing valid arrived. `f` should read only
+    /// what it needs: that is the copy this saves over [`Subscriber::latest`].
+    ///
+    /// What is validated is what `f` reads as long as nobody writes the sample after it was
+    /// sent: iceoryx2's `send` consumes the publisher's only handle to it, so safe Rust cannot,
+    /// and the subscriber maps the data read-only. A process writing the segment by other
+    /// means could change a field between the check and the read; the samples hold only
+    /// integers, floats and `u8` flags (no invalid bit patterns), and every reader indexes with
+    /// checked access, so the worst it gets is a wrong value, never a panic. A consumer that
+    /// must not see even that uses [`Subscriber::latest`] (copy, then validate the copy).
+    pub fn latest_with<R>(&mut self, f: impl FnOnce(&T) -> R) -> Result<Option<R>, ReceiveError> {
+        let topic = self.topic;
+        let mut newest = None;
+        while let Some(sample) = self
+            .inner
+            .receive()
+            .map_err(|source| ReceiveError { topic, source })?
+        {
+            match sample.payload().validate(&self.limits) {
+                Ok(()) => {
+                    self.accepted += 1;
+                    newest = Some(sample);
+                }
+                Err(rejection) => {
+                    self.rejected += 1;
+                    self.last_rejection = Some(rejection);
+                }
+            }
+        }
+        Ok(newest.map(|sample| f(sample.payload())))
     }
 
     /// The topic this subscriber receives.

@@ -279,6 +279,30 @@ impl<C: Clock> RtLoop<C> {
         }
     }
 
+    /// The deadline the next cycle is due by (the first: one period from now).
+    pub fn next_deadline_ns(&mut self) -> u64 {
+        if self.cycle == 0 && self.next_deadline_ns == 0 {
+            self.next_deadline_ns = self.clock.now_ns() + self.config.period.as_nanos() as u64;
+        }
+        self.next_deadline_ns
+    }
+
+    /// Begins a cycle now, woken by an event or by its deadline (an event-triggered loop,
+    /// whose period is a deadline): wake lateness is how far past the deadline it woke (0 when
+    /// an event came first), and the next deadline is one period after this wake-up.
+    pub fn begin_triggered_cycle(&mut self) -> Cycle {
+        let deadline_ns = self.next_deadline_ns();
+        self.wake_ns = self.clock.now_ns();
+        self.wake_late_ns = self.wake_ns.saturating_sub(deadline_ns);
+        // end_cycle adds one period to this.
+        self.next_deadline_ns = self.wake_ns;
+        Cycle {
+            index: self.cycle,
+            deadline_ns,
+            wake_late_ns: self.wake_late_ns,
+        }
+    }
+
     /// Ends the cycle begun by the last wake-up: records compute time, counts an overrun when
     /// compute exceeded the budget or the wake-up was later than the slack, and schedules the
     /// next deadline on the absolute grid (skipping deadlines already missed, counted).
@@ -365,6 +389,36 @@ impl<C: Clock> RtLoop<C> {
     }
 }
 
+/// A latency histogram a loop records into without allocating (1 ns to 10 s, 3 significant
+/// digits, never resized).
+pub struct LatencyRecorder {
+    histogram: Histogram<u64>,
+}
+
+impl Default for LatencyRecorder {
+    fn default() -> Self {
+        let mut histogram = Histogram::<u64>::new_with_bounds(1, HISTOGRAM_MAX_NS, 3)
+            .expect("static histogram bounds are valid");
+        histogram.auto(false);
+        Self { histogram }
+    }
+}
+
+impl LatencyRecorder {
+    pub fn record_ns(&mut self, ns: u64) {
+        self.histogram.saturating_record(ns.max(1));
+    }
+
+    pub fn count(&self) -> u64 {
+        self.histogram.len()
+    }
+
+    /// `None` when nothing was recorded. Walks every bucket: call it off the hot path.
+    pub fn percentiles_us(&self) -> Option<Percentiles> {
+        (!self.histogram.is_empty()).then(|| percentiles_us(&self.histogram))
+    }
+}
+
 /// p50, p99 and max of a nanosecond histogram, in µs (every loop and latency report uses it).
 pub fn percentiles_us(h: &Histogram<u64>) -> Percentiles {
     if h.is_empty() {
@@ -446,6 +500,30 @@ mod tests {
 
     fn ms(v: u64) -> Duration {
         Duration::from_millis(v)
+    }
+
+    #[test]
+    fn a_triggered_cycle_is_late_only_past_its_deadline_one_period_after_the_last_wake() {
+        let clock = MockClock {
+            now: Cell::new(1_000_000),
+            lateness: Cell::new(0),
+        };
+        let mut rt =
+            RtLoop::with_clock(RtConfig::new(ms(5), Duration::from_micros(500)), &clock).unwrap();
+        assert_eq!(rt.next_deadline_ns(), 6_000_000);
+        // An event 1 ms in: on time, and the next deadline is a period after this wake-up.
+        clock.now.set(2_000_000);
+        assert_eq!(rt.begin_triggered_cycle().wake_late_ns, 0);
+        clock.now.set(2_100_000);
+        assert_eq!(rt.end_cycle(), OverrunAction::None);
+        assert_eq!(rt.next_deadline_ns(), 7_000_000);
+        // Stalled past the deadline (the process was stopped): 5 ms late, beyond the slack.
+        clock.now.set(12_000_000);
+        assert_eq!(rt.begin_triggered_cycle().wake_late_ns, 5_000_000);
+        clock.now.set(12_100_000);
+        assert_eq!(rt.end_cycle(), OverrunAction::Warn);
+        assert_eq!(rt.next_deadline_ns(), 17_000_000);
+        assert_eq!(rt.missed_deadlines(), 0);
     }
 
     #[test]

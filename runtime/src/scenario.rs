@@ -280,6 +280,22 @@ pub struct AgentsSpec {
     pub lock_memory: bool,
     #[serde(default)]
     pub overrides: Vec<AgentOverride>,
+    /// What starts an agent's cycle in realtime; lockstep always runs on its due ticks.
+    #[serde(default)]
+    pub trigger: AgentTrigger,
+}
+
+/// What starts an agent's realtime cycle (`agents.trigger`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum AgentTrigger {
+    /// Its estimate's arrival (vision-stub's wake-up), with the period as a deadline: a cycle
+    /// runs anyway once a period has passed without one, and the agent's staleness rules
+    /// apply as in `period` mode.
+    #[default]
+    Estimate,
+    /// Every period on an absolute grid.
+    Period,
 }
 
 impl Default for AgentsSpec {
@@ -293,6 +309,7 @@ impl Default for AgentsSpec {
             fifo_priority: None,
             lock_memory: false,
             overrides: Vec::new(),
+            trigger: AgentTrigger::default(),
         }
     }
 }

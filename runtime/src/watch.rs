@@ -4,17 +4,24 @@
 //! The scanner lists the run's iceoryx2 nodes from a helper thread (file-system I/O, hence off
 //! every loop) and raises bit i of an atomic mask once agent node `robot-<i>` is seen dead, or
 //! is gone after having been seen alive. Bits are never lowered. Loops read the mask through
-//! [`PeerLiveness`], so another source (one watcher per host, say) can replace the scan without
-//! touching them.
+//! [`PeerLiveness`].
+//!
+//! One scanner runs per host (world-sim's): listing every node costs time linear in the run's
+//! nodes, so a scan in each of n agents was O(n²) per period. That scanner publishes its mask
+//! after every scan on [`Topic::Deaths`], and each agent reads it with [`DeathNotices`], a
+//! plain subscriber on its loop.
 
+use std::cell::{Cell, RefCell};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
 use crate::lockstep::agent_participant;
-use crate::namespace::RunNamespace;
-use crate::samples::MAX_ROBOTS;
+use crate::namespace::{RunNamespace, Topic};
+use crate::ports::{IpcNode, OpenError, Publisher, Subscriber, create_node};
+use crate::samples::{MAX_ROBOTS, StepAck};
+use crate::validate::Limits;
 use crate::{liveliness, shutdown};
 
 /// What a loop asks about its peers: bit i set means robot i's agent is dead.
@@ -46,6 +53,28 @@ impl DeadNodeScanner {
         robot_count: usize,
         period: Duration,
     ) -> std::io::Result<Self> {
+        Self::spawn_inner(namespace, robot_count, period, None)
+    }
+
+    /// As [`DeadNodeScanner::spawn`], and publishes the mask after every scan on
+    /// [`Topic::Deaths`] from a node of its own named `node_name` (iceoryx2 ports stay on the
+    /// thread that made them). If that node cannot be made, the scan goes on unpublished and
+    /// says so: the agents still have their teammates' heartbeats.
+    pub fn spawn_publishing(
+        namespace: RunNamespace,
+        robot_count: usize,
+        period: Duration,
+        node_name: &str,
+    ) -> std::io::Result<Self> {
+        Self::spawn_inner(namespace, robot_count, period, Some(node_name.to_string()))
+    }
+
+    fn spawn_inner(
+        namespace: RunNamespace,
+        robot_count: usize,
+        period: Duration,
+        publish_as: Option<String>,
+    ) -> std::io::Result<Self> {
         let dead = Arc::new(AtomicU64::new(0));
         let stop = Arc::new(AtomicBool::new(false));
         let handle = {
@@ -54,12 +83,22 @@ impl DeadNodeScanner {
             std::thread::Builder::new()
                 .name("dead-node-scan".into())
                 .spawn(move || {
+                    let publisher = publish_as.and_then(|name| {
+                        open_deaths_publisher(&namespace, &name)
+                            .inspect_err(|e| {
+                                tracing::error!(
+                                    "cannot publish dead agents ({e}); scanning unpublished"
+                                )
+                            })
+                            .ok()
+                    });
                     scan(
                         &namespace,
                         robot_count.min(MAX_ROBOTS),
                         period,
                         &dead,
                         &stop,
+                        publisher.as_ref().map(|(_, p)| p),
                     )
                 })?
         };
@@ -86,6 +125,60 @@ impl Drop for DeadNodeScanner {
     }
 }
 
+/// An agent's view of the host watcher's [`Topic::Deaths`] notices: the union of every mask
+/// received (a death is never revoked). Read on the loop: draining a subscriber, no I/O.
+pub struct DeathNotices {
+    subscriber: RefCell<Subscriber<StepAck>>,
+    dead: Cell<u64>,
+    /// The newest notice's scan number (0: none yet).
+    last_scan: Cell<u64>,
+}
+
+impl DeathNotices {
+    pub fn open(
+        node: &IpcNode,
+        namespace: &RunNamespace,
+        limits: Limits,
+    ) -> Result<Self, OpenError> {
+        Ok(Self {
+            subscriber: RefCell::new(Subscriber::create(node, namespace, Topic::Deaths, limits)?),
+            dead: Cell::new(0),
+            last_scan: Cell::new(0),
+        })
+    }
+
+    /// How many scans the watcher had completed at the newest notice read so far (updated by
+    /// [`PeerLiveness::dead_mask`]).
+    pub fn last_scan(&self) -> u64 {
+        self.last_scan.get()
+    }
+
+    /// Notices dropped by validation.
+    pub fn rejected(&self) -> u64 {
+        self.subscriber.borrow().rejected()
+    }
+}
+
+impl PeerLiveness for DeathNotices {
+    fn dead_mask(&self) -> u64 {
+        let mut dead = self.dead.get();
+        let mut last_scan = self.last_scan.get();
+        // The loop is the only caller, so the borrow is always free; a failed receive keeps
+        // what is known (the next call tries again).
+        if let Ok(mut subscriber) = self.subscriber.try_borrow_mut() {
+            let _ = subscriber.for_each(|notice| {
+                if notice.source == StepAck::WORLD {
+                    dead |= notice.lost_mask;
+                    last_scan = last_scan.max(notice.tick);
+                }
+            });
+        }
+        self.dead.set(dead);
+        self.last_scan.set(last_scan);
+        dead
+    }
+}
+
 /// What one scan concluded about one agent, from its node entry (if listed).
 fn judge(entry_alive: Option<bool>, seen_alive: &mut bool) -> bool {
     match entry_alive {
@@ -98,13 +191,33 @@ fn judge(entry_alive: Option<bool>, seen_alive: &mut bool) -> bool {
     }
 }
 
+/// Why the watcher could not publish.
+#[derive(Debug, thiserror::Error)]
+enum WatchOpenError {
+    #[error(transparent)]
+    Node(#[from] crate::ports::NodeCreateError),
+    #[error(transparent)]
+    Open(#[from] OpenError),
+}
+
+fn open_deaths_publisher(
+    namespace: &RunNamespace,
+    node_name: &str,
+) -> Result<(IpcNode, Publisher<StepAck>), WatchOpenError> {
+    let node = create_node(namespace, node_name)?;
+    let publisher = Publisher::create(&node, namespace, Topic::Deaths)?;
+    Ok((node, publisher))
+}
+
 fn scan(
     namespace: &RunNamespace,
     robot_count: usize,
     period: Duration,
     dead: &AtomicU64,
     stop: &AtomicBool,
+    publisher: Option<&Publisher<StepAck>>,
 ) {
+    let mut scans = 0u64;
     let names: Vec<String> = (0..robot_count).map(agent_participant).collect();
     let mut seen_alive = vec![false; robot_count];
     let mut failures = 0u64;
@@ -135,6 +248,16 @@ fn scan(
                     tracing::warn!("node scan failed ({failures} times so far): {e}");
                 }
             }
+        }
+        scans += 1;
+        if let Some(publisher) = publisher {
+            // Every scan, changed or not: an agent that subscribed late learns the mask within
+            // one period. A failed publish is superseded by the next.
+            let notice = StepAck {
+                lost_mask: dead.load(Ordering::Relaxed),
+                ..StepAck::new(scans, StepAck::WORLD)
+            };
+            let _ = publisher.publish(&notice);
         }
         std::thread::sleep(period);
     }

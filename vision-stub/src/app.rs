@@ -6,7 +6,8 @@ use std::time::Duration;
 
 use anyhow::Context;
 use caging_runtime::driver::{Driver, LoopConfig};
-use caging_runtime::lockstep::{self, Follower, Role, Trigger};
+use caging_runtime::lockstep::{self, Follower, Role, Trigger, Waker};
+use caging_runtime::scenario::AgentTrigger;
 use caging_runtime::watch::NoPeers;
 use caging_runtime::{
     CycleContext, Estimate, Limits, MAX_ROBOTS, PublishError, Publisher, ReceiveError,
@@ -100,6 +101,8 @@ impl Task for VisionTask {
 pub struct FrameCounts {
     pub corrupted: u64,
     pub publish_errors: u64,
+    /// Agents' wake-ups that could not be notified.
+    pub wake_errors: u64,
 }
 
 /// WorldState in, Estimates out, with `--corrupt` windows applied on the way out.
@@ -112,6 +115,9 @@ pub struct VisionPorts {
     pub counts: FrameCounts,
     /// Lockstep: the tick's WorldState, taken as the trigger, waiting for `receive`.
     pub pending: Option<WorldState>,
+    /// Realtime, agents triggered by their estimate: robot i's wake-up, notified once its
+    /// estimate is published (empty otherwise).
+    pub wakers: Vec<Waker>,
 }
 
 impl TaskPorts<VisionTask> for VisionPorts {
@@ -137,7 +143,9 @@ impl TaskPorts<VisionTask> for VisionPorts {
         if !frame.ready {
             return Ok(());
         }
-        for (estimate, publisher) in frame.estimates.iter_mut().zip(&self.estimates) {
+        for (i, (estimate, publisher)) in
+            frame.estimates.iter_mut().zip(&self.estimates).enumerate()
+        {
             let publish_ns = cx.stamp_ns();
             estimate.publish_stamp_ns = publish_ns;
             let elapsed_s = publish_ns.saturating_sub(self.start_ns) as f64 * 1e-9;
@@ -146,6 +154,11 @@ impl TaskPorts<VisionTask> for VisionPorts {
             }
             if publisher.publish(estimate).is_err() {
                 self.counts.publish_errors += 1;
+            } else if let Some(waker) = self.wakers.get(i)
+                && !waker.wake()
+            {
+                // The agent still reads the estimate at its deadline.
+                self.counts.wake_errors += 1;
             }
         }
         Ok(())
@@ -202,6 +215,14 @@ pub fn run(
         start_ns: driver.start_ns(),
         counts: FrameCounts::default(),
         pending: None,
+        wakers: if lockstep || scenario.scenario.agents.trigger != AgentTrigger::Estimate {
+            Vec::new()
+        } else {
+            (0..n)
+                .map(|i| Waker::open(&node, namespace, &lockstep::estimate_participant(i)))
+                .collect::<Result<Vec<_>, _>>()
+                .context("opening the agents' estimate wake-ups")?
+        },
     };
     let task = VisionTask {
         estimator: Estimator::new(scenario),
@@ -245,6 +266,7 @@ pub fn run(
         object_solve_failures = stats.object_solve_failures,
         corrupted = counts.corrupted,
         publish_errors = counts.publish_errors,
+        wake_errors = counts.wake_errors,
         cycles = end.summary.cycles,
         overruns = end.summary.overruns,
         missed_deadlines = end.summary.missed_deadlines,

@@ -14,7 +14,7 @@ use caging_runtime::driver::{Driver, LoopConfig};
 use caging_runtime::lockstep::Leader;
 use caging_runtime::rt_loop::LoopSummary;
 use caging_runtime::samples::{Control, WorldState};
-use caging_runtime::stats::{WorldSimStats, write_stats};
+use caging_runtime::stats::{ProcessCpu, WorldSimStats, write_stats};
 use caging_runtime::watch::DeadNodeScanner;
 use caging_runtime::{
     CycleContext, IpcNode, Limits, OpenError, PublishError, Publisher, ReceiveError,
@@ -27,6 +27,9 @@ use crate::{CommandOutcome, World};
 
 /// The iceoryx2 node name of the simulator.
 pub const NODE_NAME: &str = "world-sim";
+
+/// The node world-sim's dead-node watcher publishes from.
+pub const WATCH_NODE_NAME: &str = "world-sim-watch";
 
 /// How often the dead-node scanner lists the run's nodes.
 pub const DEATH_SCAN_PERIOD: Duration = Duration::from_millis(20);
@@ -190,6 +193,7 @@ fn gather_stats(
         dead_robots: task.dead_robots.clone(),
         publish_errors: ports.publish_errors + extra_publish_errors,
         receive_errors: ports.receive_errors,
+        cpu: None,
     };
     for (i, s) in ports.controls.iter().enumerate() {
         if let Some(r) = s.last_rejection() {
@@ -227,7 +231,13 @@ pub fn run(
     let rate_hz = resolved.scenario.world.rate_hz;
     let node = create_node(namespace, NODE_NAME).context("creating the world-sim node")?;
     let ports = WorldPorts::open(&node, namespace, n).context("opening the world-sim ports")?;
-    let scanner = DeadNodeScanner::spawn(namespace.clone(), n, DEATH_SCAN_PERIOD)?;
+    // The host's one dead-node watcher: it also tells every agent (realtime) who died.
+    let scanner = DeadNodeScanner::spawn_publishing(
+        namespace.clone(),
+        n,
+        DEATH_SCAN_PERIOD,
+        WATCH_NODE_NAME,
+    )?;
     let mut leader = match &options.lockstep {
         Some(lockstep) => {
             anyhow::ensure!(n <= 64, "lockstep tracks at most 64 robots");
@@ -266,9 +276,12 @@ pub fn run(
         config.rt.budget
     );
     let end = driver.run(&mut wired, &config, &scanner)?;
+    // Before the helper threads end, so each still shows on its own.
+    let cpu = ProcessCpu::of_this_process();
     drop(scanner);
     let gate_errors = leader.as_ref().map_or(0, Leader::publish_errors);
-    let stats = gather_stats(&wired.task, &wired.ports, end.summary, gate_errors);
+    let mut stats = gather_stats(&wired.task, &wired.ports, end.summary, gate_errors);
+    stats.cpu = Some(cpu);
     if let Some(path) = &options.stats_out {
         write_stats(path, &stats)?;
     }

@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, Sender};
 
-use crate::lockstep::{Follower, LeadError, Leader, PollError};
+use crate::lockstep::{Follower, LeadError, Leader, PollError, WaitError, Wake};
 use crate::ports::PublishError;
 use crate::rt_loop::{CycleRecord, LoopHistograms, LoopSummary, RtConfig, RtError, RtLoop};
 use crate::task::{StepError, Task, TaskPorts, Wired};
@@ -24,6 +24,9 @@ pub enum Driver<'a> {
     /// On the clock: period, budget, wake slack and overrun policy of the loop's
     /// [`RtConfig`].
     Realtime,
+    /// On the clock, but each cycle starts when the [`Wake`] is notified (an agent's estimate
+    /// arrived), or at the latest one period after the last: the period is a deadline.
+    Triggered(&'a Wake),
     /// Lockstep, answering each tick its [`Follower`] role is given.
     Follow(&'a mut Follower),
     /// Lockstep, leading the ticks (world-sim).
@@ -77,13 +80,15 @@ pub enum DriverError {
     Ack(#[source] PublishError),
     #[error(transparent)]
     Lead(#[from] LeadError),
+    #[error("waiting for the cycle's trigger failed")]
+    Wait(#[source] WaitError),
 }
 
 impl Driver<'_> {
     /// The time a task starts at: the monotonic clock in realtime, tick 0 in lockstep.
     pub fn start_ns(&self) -> u64 {
         match self {
-            Driver::Realtime => crate::clock::monotonic_ns(),
+            Driver::Realtime | Driver::Triggered(_) => crate::clock::monotonic_ns(),
             Driver::Follow(_) | Driver::Lead(_) => 0,
         }
     }
@@ -102,6 +107,9 @@ impl Driver<'_> {
         let mut rt = Finish { rt, telemetry };
         let exit = match self {
             Driver::Realtime => realtime::run(wired, &mut rt.rt, config, peers)?,
+            Driver::Triggered(wake) => {
+                realtime::run_triggered(wired, &mut rt.rt, config, peers, wake)?
+            }
             Driver::Follow(follower) => lockstep::follow(wired, &mut rt.rt, follower)?,
             Driver::Lead(leader) => lockstep::lead(wired, &mut rt.rt, leader, config, peers)?,
         };

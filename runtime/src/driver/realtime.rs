@@ -1,6 +1,9 @@
-//! The realtime driver: one cycle per period of the [`RtLoop`], at the monotonic clock.
+//! The realtime driver: one cycle per period of the [`RtLoop`], at the monotonic clock; or,
+//! triggered, one cycle per wake-up of a [`Wake`] (an agent's estimate arrived), with the
+//! period as a deadline.
 
 use crate::clock::monotonic_ns;
+use crate::lockstep::Wake;
 use crate::rt_loop::{OverrunAction, RtLoop};
 use crate::shutdown::termination_requested;
 use crate::task::{CycleContext, Task, TaskPorts, Wired};
@@ -33,6 +36,47 @@ pub(super) fn run<T: Task, P: TaskPorts<T>>(
         if termination_requested() {
             return Ok(Exit::Terminated);
         }
+        let cx = CycleContext {
+            wake_late_ns: cycle.wake_late_ns,
+            overrun: last_action,
+            loop_stats: rt.stats(),
+            lost_mask: peers.dead_mask(),
+            ..CycleContext::wall(monotonic_ns())
+        };
+        wired.step(&cx)?;
+        last_action = rt.end_cycle();
+        if last_action == OverrunAction::Abort {
+            tracing::error!(node = config.name, "overrun policy `abort` ends the loop");
+            return Ok(Exit::OverrunAbort);
+        }
+    }
+}
+
+/// Cycles when `wake` is notified (its waiter drained on every wake-up), or, when nothing came
+/// within a period of the last cycle, at that deadline: so a missing trigger leaves the task
+/// running its own staleness rules on time, as on the periodic grid. Blocks without spinning:
+/// the trigger comes at its publisher's rate, not within microseconds of the last cycle.
+pub(super) fn run_triggered<T: Task, P: TaskPorts<T>>(
+    wired: &mut Wired<T, P>,
+    rt: &mut RtLoop,
+    config: &LoopConfig,
+    peers: &dyn PeerLiveness,
+    wake: &Wake,
+) -> Result<Exit, DriverError> {
+    let mut last_action = OverrunAction::None;
+    loop {
+        if termination_requested() {
+            return Ok(Exit::Terminated);
+        }
+        if config.max_cycles.is_some_and(|m| rt.stats().cycles >= m) {
+            return Ok(Exit::Finished);
+        }
+        wake.wait_until(rt.next_deadline_ns())
+            .map_err(DriverError::Wait)?;
+        if termination_requested() {
+            return Ok(Exit::Terminated);
+        }
+        let cycle = rt.begin_triggered_cycle();
         let cx = CycleContext {
             wake_late_ns: cycle.wake_late_ns,
             overrun: last_action,

@@ -1,0 +1,148 @@
+//! The triggered realtime driver (agents woken by their estimate) runs a task allocating
+//! nothing of its own per cycle: counted on the loop thread over 1000 cycles, half of them
+//! woken by a notification the task sends itself and half by the deadline, so both wake-up
+//! paths, the listener's drain, receive, process, publish and loop timing are inside the
+//! window.
+//!
+//! A file of its own with a single test: nothing else runs in the process while it counts
+//! ([`caging_runtime::alloc_count`], on the loop thread only).
+
+use std::time::Duration;
+
+use caging_runtime::alloc_count::{
+    Allocations, CountingAllocator, Window, assert_counter_sees_allocations, is_counting,
+};
+use caging_runtime::driver::{Driver, Exit, LoopConfig};
+use caging_runtime::lockstep::{Wake, Waker};
+use caging_runtime::watch::NoPeers;
+use caging_runtime::{
+    CycleContext, Limits, PublishError, Publisher, ReceiveError, RtConfig, RunNamespace,
+    Subscriber, Task, TaskPorts, Topic, Wired, WorldState, create_node, liveliness,
+};
+
+#[global_allocator]
+static GLOBAL: CountingAllocator = CountingAllocator;
+
+/// Turns counting on at cycle `count_from` and off at `count_to`, on the loop thread.
+struct EchoTask {
+    cycle: u64,
+    count_from: u64,
+    count_to: u64,
+    window: Option<Window>,
+    counted: Option<Allocations>,
+}
+
+impl Task for EchoTask {
+    type Input = Option<WorldState>;
+    type Output = WorldState;
+
+    fn process(&mut self, _cx: &CycleContext, input: &Option<WorldState>, out: &mut WorldState) {
+        if self.cycle == self.count_from {
+            self.window = Some(Window::open());
+        }
+        if self.cycle == self.count_to {
+            self.counted = self.window.take().map(Window::close);
+        }
+        out.tick = self.cycle;
+        if let Some(state) = input {
+            out.sim_time_ns = state.tick;
+        }
+        self.cycle += 1;
+    }
+}
+
+struct EchoPorts {
+    waker: Waker,
+    woken: u64,
+    publisher: Publisher<WorldState>,
+    subscriber: Subscriber<WorldState>,
+    publishes_counted: u64,
+    received: u64,
+}
+
+impl TaskPorts<EchoTask> for EchoPorts {
+    fn receive(
+        &mut self,
+        _cx: &CycleContext,
+        input: &mut Option<WorldState>,
+    ) -> Result<(), ReceiveError> {
+        *input = self.subscriber.latest()?;
+        self.received += u64::from(input.is_some());
+        Ok(())
+    }
+
+    fn send(&mut self, cx: &CycleContext, out: &mut WorldState) -> Result<(), PublishError> {
+        out.truth_stamp_ns = cx.stamp_ns();
+        if is_counting() {
+            self.publishes_counted += 1;
+        }
+        self.publisher.publish(out)?;
+        // Every other cycle triggers the next at once; the others wait out the deadline.
+        if out.tick.is_multiple_of(2) && self.waker.wake() {
+            self.woken += 1;
+        }
+        Ok(())
+    }
+}
+
+#[test]
+fn the_triggered_driver_runs_a_task_allocating_nothing_of_its_own_per_cycle() {
+    assert_counter_sees_allocations();
+
+    let namespace = RunNamespace::new(&RunNamespace::generate_run_id()).unwrap();
+    {
+        let node = create_node(&namespace, "triggered-alloc-test").unwrap();
+        let limits = Limits::for_robots(3);
+        let wake = Wake::create(&node, &namespace, "driver-alloc-trigger").unwrap();
+        let ports = EchoPorts {
+            waker: Waker::open(&node, &namespace, "driver-alloc-trigger").unwrap(),
+            woken: 0,
+            publisher: Publisher::create(&node, &namespace, Topic::WorldState).unwrap(),
+            subscriber: Subscriber::create(&node, &namespace, Topic::WorldState, limits).unwrap(),
+            publishes_counted: 0,
+            received: 0,
+        };
+        let task = EchoTask {
+            cycle: 0,
+            count_from: 50,
+            count_to: 1050,
+            window: None,
+            counted: None,
+        };
+        let mut first = WorldState::ZERO;
+        first.robot_count = 3; // valid for the subscriber's limits
+        let mut wired = Wired::new(task, ports, None, first);
+        let config = LoopConfig {
+            name: "triggered-alloc-test".into(),
+            rt: RtConfig::new(Duration::from_micros(500), Duration::from_micros(400)),
+            max_cycles: Some(1100),
+        };
+        let start = std::time::Instant::now();
+        let end = Driver::Triggered(&wake)
+            .run(&mut wired, &config, &NoPeers)
+            .unwrap();
+        assert_eq!(
+            wired.ports.woken, 550,
+            "every other cycle notified the next"
+        );
+        // 550 deadline waits of 500 µs each at least; the notified cycles come sooner.
+        assert!(start.elapsed() >= Duration::from_micros(500 * 550));
+        assert_eq!(end.exit, Exit::Finished);
+        assert_eq!(end.summary.cycles, 1100);
+        assert!(
+            wired.ports.received > 1000,
+            "the loop read its own samples back: {}",
+            wired.ports.received
+        );
+        let publishes = wired.ports.publishes_counted;
+        assert_eq!(publishes, 1000);
+        // iceoryx2 0.10 heap-allocates one block per loaned sample (see loop_allocations.rs):
+        // exactly one per publish is upstream's; anything more is ours.
+        let allocations = wired.task.counted.expect("the window closed").count;
+        assert_eq!(
+            allocations, publishes,
+            "{allocations} allocations in 1000 driven cycles with {publishes} publishes"
+        );
+    }
+    liveliness::remove_run(&namespace).unwrap();
+}
