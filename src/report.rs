@@ -150,15 +150,27 @@ pub struct Report {
     pub scenario: serde_json::Value,
 }
 
-/// report.json's per-process CPU table: what each process of the group used (user + system),
-/// per thread where the process reported its threads at exit.
+/// Where a run folder keeps its [`CpuTable`] (beside report.json; also attached to the
+/// recording under this name).
+pub const CPU_FILE: &str = "cpu.json";
+
+/// A run's per-process CPU table (`cpu.json`): what each process of the group used (user +
+/// system), per thread where the process reported its threads at exit.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct CpuTable {
     pub processes: Vec<ProcessCpuRow>,
     /// Every process of the group, the launcher included.
     pub group_total_s: f64,
-    /// `group_total_s` per simulated second (1.0 = one core busy all the time, in realtime).
+    /// `group_total_s` per simulated second (1.0 = one core busy all the time, in realtime);
+    /// `None` when world-sim wrote no stats.
     pub group_per_sim_s: Option<f64>,
+}
+
+impl CpuTable {
+    pub fn write(&self, path: &Path) -> anyhow::Result<()> {
+        std::fs::write(path, serde_json::to_string_pretty(self)?)
+            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))
+    }
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -169,21 +181,6 @@ pub struct ProcessCpuRow {
     /// Threads alive when the process measured itself at exit (empty when it did not).
     #[serde(default)]
     pub threads: Vec<caging_runtime::stats::ThreadCpu>,
-}
-
-/// report.json: the monitor's report with the launcher's CPU table beside it.
-#[derive(Serialize)]
-pub struct ReportWithCpu<'a> {
-    #[serde(flatten)]
-    pub report: &'a Report,
-    pub cpu: &'a CpuTable,
-}
-
-impl ReportWithCpu<'_> {
-    pub fn write(&self, path: &Path) -> anyhow::Result<()> {
-        std::fs::write(path, serde_json::to_string_pretty(self)?)
-            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))
-    }
 }
 
 impl Report {

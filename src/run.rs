@@ -24,9 +24,7 @@ use crate::observation::{Look, Observation, RunEnd};
 use crate::outcome::{InfraDeath, RunFacts, decide};
 use crate::outputs::{print_summary, write_outputs};
 use crate::recording::Recorder;
-use crate::report::{
-    CpuTable, Outcome, ProcessCpuRow, ProcessEntry, Report, ReportWithCpu, RunMode,
-};
+use crate::report::{CPU_FILE, CpuTable, Outcome, ProcessCpuRow, ProcessEntry, Report, RunMode};
 use crate::supervisor::Supervisor;
 
 pub struct RunOptions {
@@ -473,7 +471,11 @@ impl<'a> Live<'a> {
         }
         attach_file(&self.recorder, &world_sim_stats_path(out), "world-sim.json")?;
         let launcher_cpu = ProcessCpu::of_this_process();
-        let mut cpu = cpu_table(&self.supervisor, &agents, world_sim.as_ref(), launcher_cpu);
+        let cpu = cpu_table(&self.supervisor, &agents, world_sim.as_ref(), launcher_cpu);
+        // Beside report.json, not in it: `caging report` rebuilds report.json from the
+        // recording alone, so the table travels as an attachment of its own.
+        cpu.write(&out.join(CPU_FILE))?;
+        attach_file(&self.recorder, &out.join(CPU_FILE), CPU_FILE)?;
         let end_observation = Observation::End {
             now_ns: self.now_ns,
             end: end.clone(),
@@ -485,13 +487,6 @@ impl<'a> Live<'a> {
             .monitor
             .report(&options.resolved, &end, &agents, world_sim)?;
         write_outputs(out, &options.resolved, &report, self.monitor.trace())?;
-        cpu.group_per_sim_s =
-            (report.sim_time_s > 0.0).then(|| cpu.group_total_s / report.sim_time_s);
-        ReportWithCpu {
-            report: &report,
-            cpu: &cpu,
-        }
-        .write(&out.join("report.json"))?;
         Ok(report)
     }
 }
@@ -566,11 +561,12 @@ fn cpu_table(
         system_s: launcher.system_s,
         threads: launcher.threads,
     });
-    let group_total_s = processes.iter().map(|p| p.user_s + p.system_s).sum();
+    let group_total_s: f64 = processes.iter().map(|p| p.user_s + p.system_s).sum();
+    let sim_time_s = world_sim.map_or(0.0, |w| w.sim_time_s);
     CpuTable {
         processes,
         group_total_s,
-        group_per_sim_s: None,
+        group_per_sim_s: (sim_time_s > 0.0).then(|| group_total_s / sim_time_s),
     }
 }
 

@@ -330,9 +330,14 @@ pub fn whole_group(quick: bool, out: &Path) -> anyhow::Result<Vec<GroupResult>> 
                 r.sim_time_s = f(&report, &["sim_time_s"]);
                 r.wall_time_s = f(&report, &["wall_time_s"]);
                 r.time_to_goal_s = report["time_to_goal_s"].as_f64();
-                r.group_cpu_s = f(&report, &["cpu", "group_total_s"]);
-                r.cores = report["cpu"]["group_per_sim_s"].as_f64().unwrap_or(0.0);
-                let mut top: Vec<(String, f64)> = report["cpu"]["processes"]
+                // The run's CPU table, beside its report.
+                let cpu: Value = std::fs::read_to_string(dir.join("cpu.json"))
+                    .ok()
+                    .and_then(|t| serde_json::from_str(&t).ok())
+                    .unwrap_or(Value::Null);
+                r.group_cpu_s = f(&cpu, &["group_total_s"]);
+                r.cores = cpu["group_per_sim_s"].as_f64().unwrap_or(0.0);
+                let mut top: Vec<(String, f64)> = cpu["processes"]
                     .as_array()
                     .map(|ps| {
                         ps.iter()
