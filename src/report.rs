@@ -204,6 +204,39 @@ pub struct Report {
     pub scenario: serde_json::Value,
 }
 
+/// Where a run folder keeps its [`CpuTable`] (beside report.json; also attached to the
+/// recording under this name).
+pub const CPU_FILE: &str = "cpu.json";
+
+/// A run's per-process CPU table (`cpu.json`): what each process of the group used (user +
+/// system), per thread where the process reported its threads at exit.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct CpuTable {
+    pub processes: Vec<ProcessCpuRow>,
+    /// Every process of the group, the launcher included.
+    pub group_total_s: f64,
+    /// `group_total_s` per simulated second (1.0 = one core busy all the time, in realtime);
+    /// `None` when world-sim wrote no stats.
+    pub group_per_sim_s: Option<f64>,
+}
+
+impl CpuTable {
+    pub fn write(&self, path: &Path) -> anyhow::Result<()> {
+        std::fs::write(path, serde_json::to_string_pretty(self)?)
+            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ProcessCpuRow {
+    pub name: String,
+    pub user_s: f64,
+    pub system_s: f64,
+    /// Threads alive when the process measured itself at exit (empty when it did not).
+    #[serde(default)]
+    pub threads: Vec<caging_runtime::stats::ThreadCpu>,
+}
+
 impl Report {
     pub fn write(&self, path: &Path) -> anyhow::Result<()> {
         std::fs::write(path, serde_json::to_string_pretty(self)?)

@@ -11,7 +11,7 @@ use caging_runtime::clock::monotonic_ns;
 use caging_runtime::liveliness::{self, clean_stale_runs};
 use caging_runtime::lockstep::{self, Follower, Role};
 use caging_runtime::ports::Sample;
-use caging_runtime::stats::{AgentStats, WorldSimStats, read_stats};
+use caging_runtime::stats::{AgentStats, ProcessCpu, ThreadCpu, WorldSimStats, read_stats};
 use caging_runtime::{
     AgentStatus, Control, Estimate, IpcNode, Limits, ResolvedScenario, RunNamespace, Subscriber,
     Topic, WorldState, create_node, shutdown,
@@ -24,7 +24,7 @@ use crate::observation::{Look, Observation, RunEnd};
 use crate::outcome::{InfraDeath, RunFacts, decide};
 use crate::outputs::{print_summary, write_outputs};
 use crate::recording::Recorder;
-use crate::report::{Outcome, ProcessEntry, Report, RunMode};
+use crate::report::{CPU_FILE, CpuTable, Outcome, ProcessCpuRow, ProcessEntry, Report, RunMode};
 use crate::supervisor::Supervisor;
 
 pub struct RunOptions {
@@ -470,6 +470,12 @@ impl<'a> Live<'a> {
             )?;
         }
         attach_file(&self.recorder, &world_sim_stats_path(out), "world-sim.json")?;
+        let launcher_cpu = ProcessCpu::of_this_process();
+        let cpu = cpu_table(&self.supervisor, &agents, world_sim.as_ref(), launcher_cpu);
+        // Beside report.json, not in it: `caging report` rebuilds report.json from the
+        // recording alone, so the table travels as an attachment of its own.
+        cpu.write(&out.join(CPU_FILE))?;
+        attach_file(&self.recorder, &out.join(CPU_FILE), CPU_FILE)?;
         let end_observation = Observation::End {
             now_ns: self.now_ns,
             end: end.clone(),
@@ -514,6 +520,54 @@ fn open_recorder(options: &RunOptions, run_id: &str, start_ns: u64) -> anyhow::R
         &serde_json::to_vec_pretty(&options.faults)?,
     )?;
     Ok(recorder)
+}
+
+/// Each child's CPU time as `wait4` gave it when it was reaped, with its threads from its stats
+/// file where it wrote one, and the launcher's own.
+fn cpu_table(
+    supervisor: &Supervisor,
+    agents: &[Option<AgentStats>],
+    world_sim: Option<&WorldSimStats>,
+    launcher: ProcessCpu,
+) -> CpuTable {
+    let threads_of = |name: &str| -> Vec<ThreadCpu> {
+        let reported = if name == "world-sim" {
+            world_sim.and_then(|w| w.cpu.as_ref())
+        } else {
+            agents
+                .iter()
+                .flatten()
+                .find(|a| a.name == name)
+                .and_then(|a| a.cpu.as_ref())
+        };
+        reported.map(|c| c.threads.clone()).unwrap_or_default()
+    };
+    let mut processes: Vec<ProcessCpuRow> = supervisor
+        .children()
+        .iter()
+        .filter_map(|c| {
+            let (user_s, system_s) = c.cpu_s?;
+            Some(ProcessCpuRow {
+                name: c.name.clone(),
+                user_s,
+                system_s,
+                threads: threads_of(&c.name),
+            })
+        })
+        .collect();
+    processes.push(ProcessCpuRow {
+        name: "launcher".to_string(),
+        user_s: launcher.user_s,
+        system_s: launcher.system_s,
+        threads: launcher.threads,
+    });
+    let group_total_s: f64 = processes.iter().map(|p| p.user_s + p.system_s).sum();
+    let sim_time_s = world_sim.map_or(0.0, |w| w.sim_time_s);
+    CpuTable {
+        processes,
+        group_total_s,
+        group_per_sim_s: (sim_time_s > 0.0).then(|| group_total_s / sim_time_s),
+    }
 }
 
 fn process_entries(supervisor: &Supervisor) -> Vec<ProcessEntry> {
