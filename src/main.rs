@@ -98,6 +98,11 @@ struct RunArgs {
     #[arg(long, value_name = "MS", default_value_t = 1000,
           value_parser = clap::value_parser!(u64).range(1..=600_000))]
     step_deadline_ms: u64,
+    /// Serve the run live to Foxglove (Foxglove WebSocket protocol) on ADDR:PORT while it goes
+    /// on; port 0 picks a free one (the address is printed).
+    #[arg(long, value_name = "ADDR:PORT", num_args = 0..=1,
+          default_missing_value = "127.0.0.1:8765")]
+    live: Option<std::net::SocketAddr>,
 }
 
 fn load(path: Option<&PathBuf>, seed: Option<u64>) -> Result<ResolvedScenario, String> {
@@ -274,6 +279,7 @@ fn run_command(args: RunArgs, log_filter: String) -> u8 {
         mode: args.mode,
         step_deadline_ms: args.step_deadline_ms,
         log_filter,
+        live: args.live,
     });
     match result {
         Ok(code) => code as u8,

@@ -23,7 +23,7 @@ use crate::monitor::{Monitor, monitor_every};
 use crate::observation::{Look, Observation, RunEnd};
 use crate::outcome::{InfraDeath, RunFacts, decide};
 use crate::outputs::{print_summary, write_outputs};
-use crate::recording::Recorder;
+use crate::recording::{Recorder, RecordingSetup};
 use crate::report::{Outcome, ProcessEntry, Report, RunMode};
 use crate::supervisor::Supervisor;
 
@@ -37,6 +37,8 @@ pub struct RunOptions {
     pub step_deadline_ms: u64,
     /// The children's tracing filter (their RUST_LOG).
     pub log_filter: String,
+    /// Serve the run live over the Foxglove WebSocket protocol on this address (`--live`).
+    pub live: Option<std::net::SocketAddr>,
 }
 
 /// Why `caging run` failed, by whose fault.
@@ -485,24 +487,38 @@ impl<'a> Live<'a> {
     }
 }
 
-/// The recording, with the scenario and the fault list attached.
+/// The recording (served live too with `--live`), with the scenario and the fault list
+/// attached.
 fn open_recorder(options: &RunOptions, run_id: &str, start_ns: u64) -> anyhow::Result<Recorder> {
     let scenario = &options.resolved.scenario;
+    let mode = format!("{:?}", options.mode).to_lowercase();
     let mut metadata = std::collections::BTreeMap::new();
     metadata.insert("run_id".to_string(), run_id.to_string());
     metadata.insert("scenario".to_string(), scenario.name.clone());
-    metadata.insert(
-        "mode".to_string(),
-        format!("{:?}", options.mode).to_lowercase(),
-    );
+    metadata.insert("seed".to_string(), scenario.seed.to_string());
+    metadata.insert("mode".to_string(), mode.clone());
     let path = options.out.join("run.mcap");
-    let recorder = Recorder::create(
-        &path,
-        options.resolved.robot_count(),
+    let recorder = Recorder::create(RecordingSetup {
+        path: &path,
+        resolved: &options.resolved,
         start_ns,
-        monitor_every(&options.resolved),
+        lockstep: options.mode == RunMode::Lockstep,
         metadata,
-    )?;
+        live: options.live,
+    })?;
+    if let (Some(addr), Some(port)) = (options.live, recorder.live_port()) {
+        // Printed even with --quiet: it is what the user asked for.
+        eprintln!(
+            "caging: live view on ws://{}:{port} (Foxglove: Open connection, Foxglove WebSocket)",
+            addr.ip()
+        );
+    }
+    recorder.log(format!(
+        "run {run_id} started: {} ({} robots, seed {}, {mode})",
+        scenario.name,
+        options.resolved.robot_count(),
+        scenario.seed
+    ))?;
     recorder.attach(
         "scenario.toml",
         "application/toml",

@@ -90,8 +90,43 @@ fn assert_report_rebuilds(out: &Path, recording_arg: &Path) {
     }
 }
 
+/// The reference MCAP reader (Python `mcap`, with `mcap-protobuf-support`) opens the file:
+/// every channel has a schema, and the scene messages decode with theirs
+/// (tests/mcap_reader.py). Without Python or those packages it skips, except under CI.
+fn assert_the_reference_reader_opens(recording: &Path) {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/mcap_reader.py");
+    let probe = std::process::Command::new("python3")
+        .args(["-c", "import mcap, mcap_protobuf"])
+        .output();
+    if !probe.as_ref().is_ok_and(|o| o.status.success()) {
+        let why = "python3 with the mcap and mcap-protobuf-support packages is missing";
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "{why}; .ci/run installs them"
+        );
+        eprintln!("skipping the reference MCAP reader check: {why}");
+        return;
+    }
+    let output = std::process::Command::new("python3")
+        .arg(&script)
+        .arg(recording)
+        .output()
+        .expect("run tests/mcap_reader.py");
+    assert!(
+        output.status.success(),
+        "the reference reader failed:\n{}{}",
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let summary: serde_json::Value =
+        serde_json::from_slice(&output.stdout).expect("the reader's summary is JSON");
+    assert!(summary["scene_updates"].as_u64().unwrap() > 0, "{summary}");
+    assert!(summary["channels"].as_u64().unwrap() >= 8, "{summary}");
+}
+
 #[test]
 fn a_lockstep_recording_holds_every_tick_and_rebuilds_the_report() {
+    let _group = one_group_at_a_time();
     let out = out_dir("rec-lockstep");
     let output = run_caging(
         &[
@@ -117,8 +152,6 @@ fn a_lockstep_recording_holds_every_tick_and_rebuilds_the_report() {
 
     let mut topics = vec![
         "/world_state".to_string(),
-        "/object_pose".to_string(),
-        "/robot_poses".to_string(),
         "/launcher/look".to_string(),
         "/launcher/end".to_string(),
     ];
@@ -135,10 +168,29 @@ fn a_lockstep_recording_holds_every_tick_and_rebuilds_the_report() {
         assert_eq!(channel.message_encoding, "json", "{topic}");
         assert_eq!(channel.schema_encoding, "jsonschema", "{topic}");
     }
-    assert_eq!(
-        recording.channels["/object_pose"].schema_name,
-        "foxglove.PoseInFrame"
-    );
+    for (topic, schema) in [
+        ("/scene", "foxglove.SceneUpdate"),
+        ("/tf", "foxglove.FrameTransforms"),
+        ("/log", "foxglove.Log"),
+    ] {
+        let channel = &recording.channels[topic];
+        assert!(channel.messages > 0, "{topic}");
+        assert!(channel.monotonic, "{topic}: log times go backwards");
+        assert_eq!(
+            (
+                channel.schema_name.as_str(),
+                channel.schema_encoding.as_str(),
+                channel.message_encoding.as_str()
+            ),
+            (schema, "protobuf", "protobuf"),
+            "{topic}"
+        );
+    }
+    for key in ["run_id", "scenario", "seed", "mode", "start_time_utc"] {
+        assert!(recording.metadata.contains_key(key), "no {key} metadata");
+    }
+    assert_eq!(recording.metadata["seed"], "1");
+    assert_the_reference_reader_opens(&out.join("run.mcap"));
 
     // Lockstep loses nothing: every world tick from 0 up to the last one the launcher saw.
     let ticks: Vec<u64> = recording

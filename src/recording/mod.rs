@@ -1,38 +1,48 @@
-//! `run.mcap`: every observation of the launcher (docs/architecture.md, section 6), as JSON
-//! messages whose JSON schemas are derived from the recorded types themselves, so that
-//! Foxglove and the other MCAP tools display them and `caging report` rebuilds the report from
-//! the file.
+//! `run.mcap`: every observation of the launcher (docs/architecture.md, section 6), written
+//! through the Foxglove SDK, so that Foxglove and the other MCAP tools display it, the same
+//! channels can be served live (`caging run --live`), and `caging report` rebuilds the report
+//! from the file.
 //!
-//! Channels (log time: the observation's own stamp, from the run's start; simulated time in
-//! lockstep):
-//! - `/world_state`: ground truth, every tick received;
-//! - `/estimate/robot-<i>`, `/control/robot-<i>`, `/status/robot-<i>`;
-//! - `/object_pose` (`foxglove.PoseInFrame`) and `/robot_poses` (`foxglove.PosesInFrame`) on
-//!   the monitored ticks, in frame `world`;
-//! - `/launcher/look`: when the launcher looked, what it injected, which agents ran;
-//! - `/launcher/end`: how the run ended.
+//! Log times are on the wall clock (ns since the Unix epoch): in realtime the wall time of the
+//! message's own stamp, in lockstep the wall time the launcher observed it (the simulated time
+//! is in the messages). Channels:
+//! - `/world_state` (JSON, `caging.WorldState`): ground truth, every tick received;
+//! - `/estimate/robot-<i>`, `/control/robot-<i>`, `/status/robot-<i>` (JSON; a status carries
+//!   the agent's mode, its closure claim and its loop statistics);
+//! - `/launcher/look` (JSON): when the launcher looked, what it injected, which agents ran;
+//! - `/launcher/end` (JSON): how the run ended;
+//! - `/scene` (`foxglove.SceneUpdate`, protobuf, 10 Hz of world time): the object and the
+//!   robots (coloured by mode) locked to their frames, each robot's C-obstacle, the closure
+//!   region, the goal;
+//! - `/tf` (`foxglove.FrameTransforms`, protobuf, 50 Hz of world time): frames `object` and
+//!   `robot-<i>` in `world`;
+//! - `/log` (`foxglove.Log`, protobuf): the launcher's log lines, injected faults, mode
+//!   changes, the end.
 //!
 //! Attachments: `scenario.toml` (the resolved scenario), `faults.json`, `world-sim.json` and
 //! `agents/robot-<i>.json` (what the processes wrote at exit). Metadata `caging`: the run's
-//! id, scenario and mode, and `epoch_ns`, the stamp that log time 0 stands for.
+//! id, scenario, seed and mode, its start time (`start_time_utc`, `start_time_unix_ns`).
 
+mod live;
 mod read;
+mod scene;
 mod schema;
 mod write;
 
 pub use read::{ChannelStats, Recording};
-pub use write::Recorder;
+pub use write::{Recorder, RecordingSetup};
 
 const WORLD: &str = "/world_state";
 const LOOK: &str = "/launcher/look";
 const END: &str = "/launcher/end";
-const OBJECT_POSE: &str = "/object_pose";
-const ROBOT_POSES: &str = "/robot_poses";
+pub const SCENE: &str = "/scene";
+pub const TF: &str = "/tf";
+pub const LOG: &str = "/log";
 const ESTIMATE_PREFIX: &str = "/estimate/";
 const CONTROL_PREFIX: &str = "/control/";
 const STATUS_PREFIX: &str = "/status/";
-/// The metadata key of the stamp that log time 0 stands for.
-const EPOCH_KEY: &str = "epoch_ns";
+/// The name of the recording's metadata record.
+pub const METADATA_NAME: &str = "caging";
 
 pub fn estimate_topic(i: usize) -> String {
     format!("{ESTIMATE_PREFIX}robot-{i}")

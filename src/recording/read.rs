@@ -6,10 +6,8 @@ use std::path::Path;
 use anyhow::{Context, bail};
 use serde::de::DeserializeOwned;
 
-use super::{
-    CONTROL_PREFIX, END, EPOCH_KEY, ESTIMATE_PREFIX, LOOK, OBJECT_POSE, ROBOT_POSES, STATUS_PREFIX,
-    WORLD,
-};
+use super::schema::{EndMessage, LookMessage};
+use super::{CONTROL_PREFIX, END, ESTIMATE_PREFIX, LOOK, STATUS_PREFIX, WORLD};
 use crate::faults::FaultSpec;
 use crate::observation::{Observation, RunEnd};
 
@@ -28,8 +26,8 @@ pub struct ChannelStats {
 
 /// A whole recording read back.
 pub struct Recording {
-    /// Everything the launcher observed, in the order it did (the Foxglove views are not
-    /// observations and are left out).
+    /// Everything the launcher observed, in the order it did (the Foxglove views, `/scene`,
+    /// `/tf` and `/log`, are not observations and are left out).
     pub observations: Vec<Observation>,
     /// By topic.
     pub channels: BTreeMap<String, ChannelStats>,
@@ -56,17 +54,6 @@ impl Recording {
                 metadata.extend(m.metadata);
             }
         }
-        // Log times count from the epoch; the launcher's own stamps are given back from it.
-        let epoch_ns: u64 = metadata
-            .get(EPOCH_KEY)
-            .with_context(|| {
-                bad(&format!(
-                    "no `{EPOCH_KEY}` metadata (not a caging recording?)"
-                ))
-            })?
-            .parse()
-            .with_context(|| bad(&format!("a bad `{EPOCH_KEY}` metadata")))?;
-
         let mut observations = Vec::new();
         let mut channels: BTreeMap<String, ChannelStats> = BTreeMap::new();
         for message in mcap::MessageStream::new(&bytes).with_context(|| bad("not an MCAP file"))? {
@@ -90,23 +77,14 @@ impl Recording {
                 serde_json::from_slice(data).with_context(|| format!("a bad message on {topic}"))
             }
             let data = &message.data;
-            let stamp = || {
-                epoch_ns
-                    .checked_add(message.publish_time)
-                    .with_context(|| format!("a publish time out of range on {topic}"))
-            };
             let observation = if topic == WORLD {
                 Observation::World(Box::new(parse(data, topic)?))
             } else if topic == LOOK {
-                Observation::Look {
-                    now_ns: stamp()?,
-                    look: parse(data, topic)?,
-                }
+                let LookMessage { now_ns, look } = parse(data, topic)?;
+                Observation::Look { now_ns, look }
             } else if topic == END {
-                Observation::End {
-                    now_ns: stamp()?,
-                    end: parse(data, topic)?,
-                }
+                let EndMessage { now_ns, end } = parse(data, topic)?;
+                Observation::End { now_ns, end }
             } else if topic.starts_with(ESTIMATE_PREFIX) {
                 Observation::Estimate(Box::new(parse(data, topic)?))
             } else if topic.starts_with(CONTROL_PREFIX) {
@@ -114,10 +92,8 @@ impl Recording {
             } else if topic.starts_with(STATUS_PREFIX) {
                 // The status message's `mode_name` is for readers of the file; not a field.
                 Observation::Status(parse(data, topic)?)
-            } else if topic == OBJECT_POSE || topic == ROBOT_POSES {
-                continue; // views of the world states, for Foxglove
             } else {
-                continue; // a channel of another writer: nothing the report needs
+                continue; // the Foxglove views (scene, frames, log): nothing the report needs
             };
             observations.push(observation);
         }

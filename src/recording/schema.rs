@@ -1,12 +1,15 @@
-//! What each channel's messages look like: the recorded types themselves where they can be
-//! written as they are, small wrappers where a message adds to them, and Foxglove's pose
-//! messages. Every schema is `schemars::schema_for!` of the type written.
+//! What each JSON channel's messages look like: the recorded types themselves where they can be
+//! written as they are, small wrappers where a message adds to them. Every schema is
+//! `schemars::schema_for!` of the type written (the Foxglove channels carry the SDK's own
+//! protobuf messages and schemas).
 
-use caging_runtime::{AgentStatus, Pose2};
+use caging_runtime::AgentStatus;
 use schemars::generate::SchemaSettings;
 use schemars::transform::{Transform, transform_subschemas};
 use schemars::{JsonSchema, Schema};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
+
+use crate::observation::{Look, RunEnd};
 
 /// The JSON schema of `T`, titled `name` (the MCAP schema's name, which Foxglove matches on).
 ///
@@ -53,100 +56,17 @@ impl<'a> StatusMessage<'a> {
     }
 }
 
-/// The frame Foxglove draws the poses in.
-const FRAME: &str = "world";
-
-/// `foxglove.Time`.
-#[derive(Serialize, JsonSchema)]
-pub(super) struct Time {
-    sec: u64,
-    nsec: u32,
+/// A launcher's look as recorded: the look and its time on the run's clock (log times are on
+/// the wall clock, so the run's own time travels in the message).
+#[derive(Serialize, Deserialize, JsonSchema)]
+pub(super) struct LookMessage {
+    pub now_ns: u64,
+    pub look: Look,
 }
 
-impl Time {
-    fn from_ns(ns: u64) -> Self {
-        Self {
-            sec: ns / 1_000_000_000,
-            nsec: (ns % 1_000_000_000) as u32,
-        }
-    }
-}
-
-/// `foxglove.Vector3`.
-#[derive(Serialize, JsonSchema)]
-struct Vector3 {
-    x: f64,
-    y: f64,
-    z: f64,
-}
-
-/// `foxglove.Quaternion`.
-#[derive(Serialize, JsonSchema)]
-struct Quaternion {
-    x: f64,
-    y: f64,
-    z: f64,
-    w: f64,
-}
-
-/// `foxglove.Pose`: a planar pose lifted to 3D (z = 0, turned about the z axis).
-#[derive(Serialize, JsonSchema)]
-pub(super) struct Pose {
-    position: Vector3,
-    orientation: Quaternion,
-}
-
-impl From<&Pose2> for Pose {
-    fn from(p: &Pose2) -> Self {
-        let half = p.theta / 2.0;
-        Self {
-            position: Vector3 {
-                x: p.x,
-                y: p.y,
-                z: 0.0,
-            },
-            orientation: Quaternion {
-                x: 0.0,
-                y: 0.0,
-                z: half.sin(),
-                w: half.cos(),
-            },
-        }
-    }
-}
-
-/// `foxglove.PoseInFrame`: the object.
-#[derive(Serialize, JsonSchema)]
-pub(super) struct PoseInFrame {
-    timestamp: Time,
-    frame_id: &'static str,
-    pose: Pose,
-}
-
-impl PoseInFrame {
-    pub fn new(since_start_ns: u64, pose: &Pose2) -> Self {
-        Self {
-            timestamp: Time::from_ns(since_start_ns),
-            frame_id: FRAME,
-            pose: pose.into(),
-        }
-    }
-}
-
-/// `foxglove.PosesInFrame`: the robots.
-#[derive(Serialize, JsonSchema)]
-pub(super) struct PosesInFrame {
-    timestamp: Time,
-    frame_id: &'static str,
-    poses: Vec<Pose>,
-}
-
-impl PosesInFrame {
-    pub fn new<'a>(since_start_ns: u64, poses: impl Iterator<Item = &'a Pose2>) -> Self {
-        Self {
-            timestamp: Time::from_ns(since_start_ns),
-            frame_id: FRAME,
-            poses: poses.map(Pose::from).collect(),
-        }
-    }
+/// The run's end as recorded, with its time on the run's clock.
+#[derive(Serialize, Deserialize, JsonSchema)]
+pub(super) struct EndMessage {
+    pub now_ns: u64,
+    pub end: RunEnd,
 }

@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 use caging_runtime::{AgentStatus, Control, Estimate, MAX_ROBOTS, Pose2, Twist2, WorldState};
 use serde_json::Value;
 
-use super::{Recorder, Recording};
+use super::{LOG, Recorder, Recording, RecordingSetup, SCENE, TF};
 use crate::observation::{Look, Observation, RunEnd};
 use crate::report::{Outcome, ProcessEntry, RunMode};
 
@@ -143,11 +143,32 @@ fn one_look(now_ns: u64, tick: u64, values: &mut Awkward) -> Vec<Observation> {
     observations
 }
 
+/// The built-in scenario: three robots, a 1 kHz world, monitored every tenth tick.
+fn scenario() -> caging_runtime::ResolvedScenario {
+    let resolved = caging_runtime::Scenario::builtin_default()
+        .resolve()
+        .unwrap();
+    assert_eq!(resolved.robot_count(), ROBOTS);
+    assert_eq!(crate::monitor::monitor_every(&resolved), MONITOR_EVERY);
+    resolved
+}
+
+fn recorder(path: &Path, start_ns: u64) -> Recorder {
+    Recorder::create(RecordingSetup {
+        path,
+        resolved: &scenario(),
+        start_ns,
+        lockstep: false,
+        metadata: BTreeMap::new(),
+        live: None,
+    })
+    .unwrap()
+}
+
 /// A realtime-like run: stamps on a monotonic clock far from 0, the epoch its start.
 fn record(path: &Path, looks: u64, values: &mut Awkward) -> Vec<Observation> {
     let epoch_ns = 7_000_000_000_123;
-    let recorder =
-        Recorder::create(path, ROBOTS, epoch_ns, MONITOR_EVERY, BTreeMap::new()).unwrap();
+    let recorder = recorder(path, epoch_ns);
     let mut observations = Vec::new();
     for tick in 0..looks {
         let now_ns = epoch_ns + 1_000 + tick * 1_000_003;
@@ -238,39 +259,170 @@ fn recorded_numbers_read_back_bit_for_bit() {
     assert_eq!(compared, 200 * (1 + 3 * ROBOTS) + 1);
 }
 
-#[test]
-fn the_foxglove_poses_are_written_on_the_monitored_ticks() {
-    let dir = TempDir::new("foxglove");
-    record(&dir.file(), 35, &mut Awkward(5));
-    let recording = Recording::read(&dir.file()).unwrap();
-    let ticks_monitored = 35u64.div_ceil(MONITOR_EVERY);
-    for (topic, schema) in [
-        ("/object_pose", "foxglove.PoseInFrame"),
-        ("/robot_poses", "foxglove.PosesInFrame"),
-    ] {
-        assert_eq!(
-            recording.channels[topic].messages, ticks_monitored,
-            "{topic}"
-        );
-        assert_eq!(recording.channels[topic].schema_name, schema);
-    }
-    let bytes = std::fs::read(dir.file()).unwrap();
-    let message = mcap::MessageStream::new(&bytes)
+/// The messages of one topic, decoded as the SDK's protobuf message `T`.
+fn decoded<T: foxglove::Decode>(file: &Path, topic: &str) -> Vec<T> {
+    let bytes = std::fs::read(file).unwrap();
+    mcap::MessageStream::new(&bytes)
         .unwrap()
         .map(Result::unwrap)
-        .find(|m| m.channel.topic == "/robot_poses")
+        .filter(|m| m.channel.topic == topic)
+        .map(|m| {
+            let schema = m.channel.schema.as_ref().expect("a schema");
+            assert_eq!(
+                (
+                    schema.encoding.as_str(),
+                    m.channel.message_encoding.as_str()
+                ),
+                ("protobuf", "protobuf"),
+                "{topic}"
+            );
+            T::decode(&m.data[..]).unwrap_or_else(|e| panic!("{topic}: {e}"))
+        })
+        .collect()
+}
+
+#[test]
+fn the_frames_move_fifty_times_a_second_and_the_scene_is_drawn_ten_times() {
+    use foxglove::messages::{FrameTransforms, SceneUpdate};
+    let dir = TempDir::new("foxglove");
+    let written = record(&dir.file(), 250, &mut Awkward(5));
+    let recording = Recording::read(&dir.file()).unwrap();
+    // A 1 kHz world: frames on ticks 0, 20, ..., 240; the scene on 0, 100 and 200.
+    assert_eq!(recording.channels[TF].messages, 13);
+    assert_eq!(
+        recording.channels[TF].schema_name,
+        "foxglove.FrameTransforms"
+    );
+    assert_eq!(recording.channels[SCENE].messages, 3);
+    assert_eq!(
+        recording.channels[SCENE].schema_name,
+        "foxglove.SceneUpdate"
+    );
+
+    let first_world = written
+        .iter()
+        .find_map(|o| match o {
+            Observation::World(w) => Some(w.clone()),
+            _ => None,
+        })
         .unwrap();
-    let poses: Value = serde_json::from_slice(&message.data).unwrap();
-    assert_eq!(poses["frame_id"], "world");
-    assert_eq!(poses["poses"].as_array().unwrap().len(), ROBOTS);
-    assert_eq!(poses["poses"][0]["position"]["z"], 0.0);
+    let transforms: Vec<FrameTransforms> = decoded(&dir.file(), TF);
+    let frames = &transforms[0].transforms;
+    let children: Vec<&str> = frames.iter().map(|t| t.child_frame_id.as_str()).collect();
+    assert_eq!(children, ["object", "robot-0", "robot-1", "robot-2"]);
+    assert!(frames.iter().all(|t| t.parent_frame_id == "world"));
+    let robot_1 = frames[2].translation.unwrap();
+    assert_eq!(
+        (robot_1.x, robot_1.y),
+        (first_world.robots[1].pose.x, first_world.robots[1].pose.y)
+    );
+    let turn = frames[0].rotation.unwrap();
+    let theta = 2.0 * turn.z.atan2(turn.w);
+    assert!(
+        (theta - first_world.object_pose.theta).rem_euclid(std::f64::consts::TAU) < 1e-9
+            || (first_world.object_pose.theta - theta).rem_euclid(std::f64::consts::TAU) < 1e-9
+    );
+
+    let scenes: Vec<SceneUpdate> = decoded(&dir.file(), SCENE);
+    let ids: Vec<&str> = scenes[0].entities.iter().map(|e| e.id.as_str()).collect();
+    assert_eq!(
+        ids,
+        [
+            "object",
+            "robot-0",
+            "c_obstacle/robot-0",
+            "robot-1",
+            "c_obstacle/robot-1",
+            "robot-2",
+            "c_obstacle/robot-2",
+            "closure_region",
+            "goal"
+        ]
+    );
+    let object = &scenes[0].entities[0];
+    assert_eq!(object.frame_id, "object");
+    assert!(object.frame_locked, "the object moves with its frame");
+    assert_eq!(object.triangles[0].points.len(), 3, "the triangle, filled");
+    // The statuses say MaintainClosure (mode 2): every robot is drawn in its colour.
+    let colour = super::scene::mode_colour(Some(caging_core::Mode::MaintainClosure));
+    let robot = &scenes[1].entities[1];
+    assert_eq!(robot.triangles[0].color, Some(colour));
+    assert!(
+        robot.texts[0].text.contains("MaintainClosure"),
+        "{:?}",
+        robot.texts
+    );
+    // A C-obstacle of a rectangle and a triangle: the hull of 12 vertex differences.
+    let obstacle = &scenes[1].entities[2];
+    assert_eq!(obstacle.frame_id, "world");
+    let corners = obstacle.lines[0].points.len();
+    assert!((3..=7).contains(&corners), "{corners} corners");
+}
+
+#[test]
+fn the_launchers_log_holds_the_faults_the_mode_changes_and_the_end() {
+    use foxglove::messages::Log;
+    let dir = TempDir::new("log");
+    record(&dir.file(), 3, &mut Awkward(11));
+    let lines: Vec<String> = decoded::<Log>(&dir.file(), LOG)
+        .into_iter()
+        .map(|l| l.message)
+        .collect();
+    assert_eq!(
+        lines[..4],
+        [
+            "fault 0 injected into robot-1",
+            "robot-0: none -> MaintainClosure",
+            "robot-1: none -> MaintainClosure",
+            "robot-2: none -> MaintainClosure",
+        ]
+    );
+    assert!(
+        lines[4].starts_with("run unit ended: goal_reached (test)"),
+        "{lines:?}"
+    );
+    assert_eq!(lines.len(), 5);
+}
+
+#[test]
+fn log_times_are_on_the_wall_clock() {
+    let dir = TempDir::new("wall");
+    let before = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as u64;
+    record(&dir.file(), 30, &mut Awkward(3));
+    let recording = Recording::read(&dir.file()).unwrap();
+    for (topic, channel) in &recording.channels {
+        // The run's stamps span 30 ms from its start, which was after `before`.
+        assert!(
+            channel.first_log_ns >= before && channel.last_log_ns < before + 60_000_000_000,
+            "{topic}: {} not near {before}",
+            channel.first_log_ns
+        );
+        assert!(channel.monotonic, "{topic}");
+    }
+    assert!(recording.metadata.contains_key("start_time_utc"));
+}
+
+#[test]
+fn start_times_read_as_utc_dates() {
+    use super::write::rfc3339_utc;
+    assert_eq!(rfc3339_utc(0), "1970-01-01T00:00:00Z");
+    assert_eq!(
+        rfc3339_utc((1_797_292_800 + 3_723) * 1_000_000_000 + 999),
+        "2026-12-15T01:02:03Z"
+    );
+    assert_eq!(
+        rfc3339_utc((951_782_400 + 86_399) * 1_000_000_000),
+        "2000-02-29T23:59:59Z"
+    );
 }
 
 #[test]
 fn a_recording_finished_without_its_end_is_closed_readable_and_the_finish_fails() {
     let dir = TempDir::new("no-end");
-    let recorder =
-        Recorder::create(&dir.file(), ROBOTS, 0, MONITOR_EVERY, BTreeMap::new()).unwrap();
+    let recorder = recorder(&dir.file(), 0);
     for observation in one_look(1_000_000, 0, &mut Awkward(9)) {
         recorder.observe(&observation).unwrap();
     }
@@ -416,6 +568,10 @@ fn every_recorded_message_validates_against_its_channels_schema() {
             .schema
             .as_ref()
             .expect("every channel has a schema");
+        if [SCENE, TF, LOG].contains(&topic.as_str()) {
+            assert_eq!(schema.encoding, "protobuf", "{topic}");
+            continue; // the SDK's own messages; decoded in the tests above
+        }
         assert_eq!(schema.encoding, "jsonschema", "{topic}");
         let schema: Value = serde_json::from_slice(&schema.data).unwrap();
         let value: Value = serde_json::from_slice(&message.data).unwrap();
@@ -423,8 +579,8 @@ fn every_recorded_message_validates_against_its_channels_schema() {
         assert!(found.is_empty(), "{topic}: {value}\n{}", found.join("\n"));
         *checked.entry(topic.clone()).or_default() += 1;
     }
-    // Every kind of channel was checked (three robots: three of each per-robot channel).
-    assert_eq!(checked.len(), 5 + 3 * ROBOTS, "{checked:?}");
+    // Every kind of JSON channel was checked (three robots: three of each per-robot channel).
+    assert_eq!(checked.len(), 3 + 3 * ROBOTS, "{checked:?}");
 }
 
 #[test]

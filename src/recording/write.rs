@@ -1,198 +1,388 @@
-//! Writing `run.mcap` as the run goes.
+//! Writing `run.mcap` as the run goes, through the Foxglove SDK: one [`foxglove::Context`] logs
+//! every channel to the MCAP file and, with `--live`, to a Foxglove WebSocket server at once.
 
 use std::collections::BTreeMap;
-use std::io::{BufWriter, Write};
+use std::io::Write;
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::{SystemTime, UNIX_EPOCH};
 
-use anyhow::{Context, bail};
-use caging_runtime::{AgentStatus, Control, Estimate, WorldState};
+use anyhow::{Context as _, bail};
+use caging_runtime::{AgentStatus, Control, Estimate, ResolvedScenario, WorldState};
+use foxglove::messages::{FrameTransforms, Log, SceneUpdate, log};
+use foxglove::{Channel, PartialMetadata, RawChannel, Schema};
 use schemars::JsonSchema;
 use serde::Serialize;
 
-use super::schema::{PoseInFrame, PosesInFrame, StatusMessage, schema_of};
+use super::live::LiveServer;
+use super::scene::{AgentView, SceneGeometry, timestamp};
+use super::schema::{EndMessage, LookMessage, StatusMessage, schema_of};
 use super::{
-    END, EPOCH_KEY, LOOK, OBJECT_POSE, ROBOT_POSES, WORLD, control_topic, estimate_topic,
-    status_topic,
+    END, LOG, LOOK, METADATA_NAME, SCENE, TF, WORLD, control_topic, estimate_topic, status_topic,
 };
-use crate::observation::{Look, Observation, RunEnd};
+use crate::monitor::monitor_every;
+use crate::observation::{Look, Observation};
 
-/// zstd level 5 rather than its default 3: the derived messages carry `robot_count` and
-/// fuller schemas than the hand-written ones did (at level 3 the default run's file grew by
-/// 0.2 %); level 5 makes it 4 % smaller than before, for a little more compression time on
-/// the writer thread (a lockstep default run: 1.10 s of CPU instead of 1.02 s, all processes).
-const ZSTD_LEVEL: u32 = 5;
+/// zstd level 9 rather than 5: the scene and the frames add about 5 % to the default run's
+/// file at level 5; level 9 takes that back (5.5 % smaller), for about twice the compression
+/// time, on the writer thread, off the agents' paths.
+const ZSTD_LEVEL: u32 = 9;
 
-struct ChannelIds {
-    world: u16,
-    estimates: Vec<u16>,
-    controls: Vec<u16>,
-    statuses: Vec<u16>,
-    look: u16,
-    end: u16,
-    object_pose: u16,
-    robot_poses: u16,
+/// The scene is drawn this often (Hz of world time); the bodies' frames move `TF_HZ` times a
+/// second in between, and the bodies' entities are locked to their frames.
+const SCENE_HZ: f64 = 10.0;
+/// Smooth enough to watch; every monitored tick (100 Hz) would cost 3 % of the file.
+const TF_HZ: f64 = 50.0;
+
+fn now_unix_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
 }
 
-/// The MCAP file itself, owned by the recorder's writer thread.
-struct McapWriter {
-    writer: mcap::Writer<BufWriter<std::fs::File>>,
-    ids: ChannelIds,
-    sequence: u32,
-    /// Stamps are recorded relative to this (the run's start on the clock its stamps use).
-    epoch_ns: u64,
-    /// The Foxglove poses are written on every this-many-th tick (the monitored ones).
-    monitor_every: u64,
+/// A channel's log times, kept monotonic: a time going backwards is logged at the last one.
+#[derive(Default)]
+struct Monotonic(u64);
+
+impl Monotonic {
+    fn next(&mut self, t: u64) -> u64 {
+        self.0 = self.0.max(t);
+        self.0
+    }
+}
+
+/// One JSON channel (schema derived from its type) and its last log time.
+struct JsonChannel {
+    channel: Arc<RawChannel>,
+    clock: Monotonic,
+}
+
+impl JsonChannel {
+    fn new<T: JsonSchema>(
+        ctx: &Arc<foxglove::Context>,
+        topic: &str,
+        schema_name: &str,
+    ) -> anyhow::Result<Self> {
+        let schema = Schema::new(schema_name, "jsonschema", schema_of::<T>(schema_name)?);
+        let channel = ctx
+            .channel_builder(topic)
+            .message_encoding("json")
+            .schema(schema)
+            .build_raw()
+            .with_context(|| format!("cannot open the channel {topic}"))?;
+        Ok(Self {
+            channel,
+            clock: Monotonic::default(),
+        })
+    }
+
+    /// One channel per robot, `topic(i)` each.
+    fn per_robot<T: JsonSchema>(
+        ctx: &Arc<foxglove::Context>,
+        robots: usize,
+        topic: fn(usize) -> String,
+        schema_name: &str,
+    ) -> anyhow::Result<Vec<Self>> {
+        (0..robots)
+            .map(|i| Self::new::<T>(ctx, &topic(i), schema_name))
+            .collect()
+    }
+}
+
+/// One of the SDK's typed (protobuf) channels and its last log time.
+struct TypedChannel<T: foxglove::Encode> {
+    channel: Channel<T>,
+    clock: Monotonic,
+}
+
+impl<T: foxglove::Encode> TypedChannel<T> {
+    fn new(ctx: &Arc<foxglove::Context>, topic: &str) -> Self {
+        Self {
+            channel: ctx.channel_builder(topic).build::<T>(),
+            clock: Monotonic::default(),
+        }
+    }
+
+    fn log(&mut self, message: &T, log_time: u64) {
+        let t = self.clock.next(log_time);
+        self.channel.log_with_time(message, t);
+    }
+}
+
+/// When a message is logged: the wall clock (ns since the Unix epoch).
+#[derive(Clone, Copy)]
+enum WallClock {
+    /// Realtime: stamps are CLOCK_MONOTONIC; `wall_start_ns` is the wall time of `start_ns`.
+    FromStamps { start_ns: u64, wall_start_ns: u64 },
+    /// Lockstep: stamps are simulated time; a message is logged when the launcher saw it.
+    Observed,
+}
+
+impl WallClock {
+    fn of(self, stamp_ns: u64, observed_ns: u64) -> u64 {
+        match self {
+            Self::FromStamps {
+                start_ns,
+                wall_start_ns,
+            } => wall_start_ns.saturating_add(stamp_ns.saturating_sub(start_ns)),
+            Self::Observed => observed_ns,
+        }
+    }
+}
+
+/// The recording's channels and sinks, owned by the recorder's writer thread.
+struct Writer {
+    ctx: Arc<foxglove::Context>,
+    mcap: foxglove::McapWriterHandle<std::io::BufWriter<std::fs::File>>,
+    live: Option<LiveServer>,
+    clock: WallClock,
+    world: JsonChannel,
+    estimates: Vec<JsonChannel>,
+    controls: Vec<JsonChannel>,
+    statuses: Vec<JsonChannel>,
+    look: JsonChannel,
+    end: JsonChannel,
+    scene: TypedChannel<SceneUpdate>,
+    tf: TypedChannel<FrameTransforms>,
+    log: TypedChannel<Log>,
+    geometry: SceneGeometry,
+    agents: Vec<AgentView>,
+    /// The frames move on every `tf_every`-th tick, the scene is drawn on every
+    /// `scene_every`-th (both monitored ticks).
+    tf_every: u64,
+    scene_every: u64,
+    /// The encoding buffer of the JSON messages, reused.
+    buffer: Vec<u8>,
     path: PathBuf,
-    /// The last log time per channel: a stamp going backwards is recorded at the previous one,
-    /// so every channel's log times are monotonic.
-    last_log: BTreeMap<u16, u64>,
-    /// The run's end was recorded.
     ended: bool,
 }
 
-impl McapWriter {
-    fn create(
-        path: &Path,
-        robot_count: usize,
-        epoch_ns: u64,
-        monitor_every: u64,
-        mut metadata: BTreeMap<String, String>,
-    ) -> anyhow::Result<Self> {
-        let file = std::fs::File::create(path)
-            .with_context(|| format!("cannot create the recording {}", path.display()))?;
-        let options = mcap::WriteOptions::new()
-            .compression(Some(mcap::Compression::Zstd))
+/// What the launcher passes to its recording.
+pub struct RecordingSetup<'a> {
+    pub path: &'a Path,
+    pub resolved: &'a ResolvedScenario,
+    /// The stamp of the run's start on the clock its stamps use.
+    pub start_ns: u64,
+    pub lockstep: bool,
+    /// Written as the file's `caging` metadata, with the run's start time.
+    pub metadata: BTreeMap<String, String>,
+    /// Serve the channels live on this address too.
+    pub live: Option<SocketAddr>,
+}
+
+impl Writer {
+    fn create(setup: RecordingSetup<'_>) -> anyhow::Result<Self> {
+        let ctx = foxglove::Context::new();
+        let path = setup.path;
+        let options = foxglove::McapWriteOptions::new()
+            .compression(Some(foxglove::McapCompression::Zstd))
             .compression_level(ZSTD_LEVEL)
             .profile("caging");
-        let mut writer = options.create(BufWriter::new(file))?;
-        fn schema<T: JsonSchema>(
-            writer: &mut mcap::Writer<BufWriter<std::fs::File>>,
-            name: &str,
-        ) -> anyhow::Result<u16> {
-            Ok(writer.add_schema(name, "jsonschema", &schema_of::<T>(name)?)?)
-        }
-        let world_schema = schema::<WorldState>(&mut writer, "caging.WorldState")?;
-        let estimate_schema = schema::<Estimate>(&mut writer, "caging.Estimate")?;
-        let control_schema = schema::<Control>(&mut writer, "caging.Control")?;
-        let status_schema = schema::<StatusMessage>(&mut writer, "caging.AgentStatus")?;
-        let look_schema = schema::<Look>(&mut writer, "caging.LauncherLook")?;
-        let end_schema = schema::<RunEnd>(&mut writer, "caging.RunEnd")?;
-        let pose_schema = schema::<PoseInFrame>(&mut writer, "foxglove.PoseInFrame")?;
-        let poses_schema = schema::<PosesInFrame>(&mut writer, "foxglove.PosesInFrame")?;
-        let no_meta = BTreeMap::new();
-        let mut channel =
-            |schema: u16, topic: &str| writer.add_channel(schema, topic, "json", &no_meta);
-        let ids = ChannelIds {
-            world: channel(world_schema, WORLD)?,
-            estimates: (0..robot_count)
-                .map(|i| channel(estimate_schema, &estimate_topic(i)))
-                .collect::<Result<_, _>>()?,
-            controls: (0..robot_count)
-                .map(|i| channel(control_schema, &control_topic(i)))
-                .collect::<Result<_, _>>()?,
-            statuses: (0..robot_count)
-                .map(|i| channel(status_schema, &status_topic(i)))
-                .collect::<Result<_, _>>()?,
-            look: channel(look_schema, LOOK)?,
-            end: channel(end_schema, END)?,
-            object_pose: channel(pose_schema, OBJECT_POSE)?,
-            robot_poses: channel(poses_schema, ROBOT_POSES)?,
+        // Like `File::create`: a run folder's earlier recording is replaced.
+        let file = std::fs::File::create(path)
+            .with_context(|| format!("cannot create the recording {}", path.display()))?;
+        let mcap = ctx
+            .mcap_writer_with_options(options)
+            .create(std::io::BufWriter::new(file))
+            .with_context(|| format!("cannot start the recording {}", path.display()))?;
+        let wall_start_ns = now_unix_ns();
+        let mut metadata = setup.metadata;
+        metadata.insert("start_time_unix_ns".into(), wall_start_ns.to_string());
+        metadata.insert("start_time_utc".into(), rfc3339_utc(wall_start_ns));
+        metadata.insert(
+            "log_time".into(),
+            if setup.lockstep {
+                "wall clock when the launcher observed the message; simulated time is in the messages"
+            } else {
+                "wall clock of the message's own stamp"
+            }
+            .into(),
+        );
+        mcap.write_metadata(METADATA_NAME, metadata)?;
+
+        let resolved = setup.resolved;
+        let n = resolved.robot_count();
+        let world = JsonChannel::new::<WorldState>(&ctx, WORLD, "caging.WorldState")?;
+        let estimates =
+            JsonChannel::per_robot::<Estimate>(&ctx, n, estimate_topic, "caging.Estimate")?;
+        let controls = JsonChannel::per_robot::<Control>(&ctx, n, control_topic, "caging.Control")?;
+        let statuses = JsonChannel::per_robot::<StatusMessage<'static>>(
+            &ctx,
+            n,
+            status_topic,
+            "caging.AgentStatus",
+        )?;
+        let look = JsonChannel::new::<LookMessage>(&ctx, LOOK, "caging.LauncherLook")?;
+        let end = JsonChannel::new::<EndMessage>(&ctx, END, "caging.RunEnd")?;
+        let live = setup
+            .live
+            .map(|addr| LiveServer::start(&ctx, addr, &resolved.scenario.name))
+            .transpose()?;
+        let monitor_every = monitor_every(resolved);
+        let every = |hz: f64| {
+            ((resolved.scenario.world.rate_hz / hz).round() as u64)
+                .max(1)
+                .next_multiple_of(monitor_every)
         };
-        metadata.insert(EPOCH_KEY.to_string(), epoch_ns.to_string());
-        writer.write_metadata(&mcap::records::Metadata {
-            name: "caging".to_string(),
-            metadata,
-        })?;
+        let (tf_every, scene_every) = (every(TF_HZ), every(SCENE_HZ));
         Ok(Self {
-            writer,
-            ids,
-            sequence: 0,
-            epoch_ns,
-            monitor_every: monitor_every.max(1),
+            world,
+            estimates,
+            controls,
+            statuses,
+            look,
+            end,
+            scene: TypedChannel::new(&ctx, SCENE),
+            tf: TypedChannel::new(&ctx, TF),
+            log: TypedChannel::new(&ctx, LOG),
+            ctx,
+            mcap,
+            live,
+            clock: if setup.lockstep {
+                WallClock::Observed
+            } else {
+                WallClock::FromStamps {
+                    start_ns: setup.start_ns,
+                    wall_start_ns,
+                }
+            },
+            geometry: SceneGeometry::new(resolved),
+            agents: vec![AgentView::default(); n],
+            tf_every,
+            scene_every,
+            buffer: Vec::with_capacity(4096),
             path: path.to_path_buf(),
-            last_log: BTreeMap::new(),
             ended: false,
         })
     }
 
-    /// Writes `value` on `channel`, published at `stamp_ns` (recorded from the epoch).
-    fn write<T: Serialize>(
-        &mut self,
-        channel: u16,
-        stamp_ns: u64,
+    /// Writes `value` as JSON on `channel` at wall time `log_time`.
+    fn json<T: Serialize>(
+        buffer: &mut Vec<u8>,
+        channel: &mut JsonChannel,
+        log_time: u64,
         value: &T,
     ) -> anyhow::Result<()> {
-        let data = serde_json::to_vec(value)?;
-        let since = stamp_ns.saturating_sub(self.epoch_ns);
-        let last = self.last_log.entry(channel).or_insert(0);
-        let log_time = since.max(*last);
-        *last = log_time;
-        self.sequence = self.sequence.wrapping_add(1);
-        self.writer.write_to_known_channel(
-            &mcap::records::MessageHeader {
-                channel_id: channel,
-                sequence: self.sequence,
-                log_time,
-                publish_time: since,
-            },
-            &data,
-        )?;
+        buffer.clear();
+        serde_json::to_writer(&mut *buffer, value)?;
+        let t = channel.clock.next(log_time);
+        channel
+            .channel
+            .log_with_meta(buffer, PartialMetadata::with_log_time(t));
         Ok(())
     }
 
-    fn observe(&mut self, observation: &Observation) -> anyhow::Result<()> {
+    fn log_line(&mut self, level: log::Level, log_time: u64, message: String) {
+        let line = Log {
+            timestamp: Some(timestamp(log_time)),
+            level: level as i32,
+            message,
+            name: "caging".into(),
+            file: String::new(),
+            line: 0,
+        };
+        self.log.log(&line, log_time);
+    }
+
+    fn observe(&mut self, observation: Observation, observed_ns: u64) -> anyhow::Result<()> {
+        let clock = self.clock;
+        let buffer = &mut self.buffer;
         match observation {
-            // A look's and the end's stamps are never before the epoch (the run's start), so
-            // their publish time gives `now_ns` back exactly.
-            Observation::Look { now_ns, look } => self.write(self.ids.look, *now_ns, look),
-            Observation::World(w) => self.world(w),
-            Observation::Estimate(e) => self.estimate(e),
-            Observation::Status(s) => self.status(s),
-            Observation::Control(c) => self.control(c),
+            Observation::Look { now_ns, look } => {
+                let t = clock.of(now_ns, observed_ns);
+                if let Look::FaultInjected { fault, target, .. } = &look {
+                    self.log_line(
+                        log::Level::Warning,
+                        t,
+                        format!("fault {fault} injected into {target}"),
+                    );
+                }
+                Self::json(
+                    &mut self.buffer,
+                    &mut self.look,
+                    t,
+                    &LookMessage { now_ns, look },
+                )
+            }
+            Observation::World(w) => self.world(&w, observed_ns),
+            Observation::Estimate(e) => match self.estimates.get_mut(e.robot_id as usize) {
+                // Samples of a robot outside the run have no channel and are not recorded.
+                Some(channel) => {
+                    let t = clock.of(e.publish_stamp_ns, observed_ns);
+                    Self::json(buffer, channel, t, &*e)
+                }
+                None => Ok(()),
+            },
+            Observation::Control(c) => match self.controls.get_mut(c.robot_id as usize) {
+                Some(channel) => {
+                    let t = clock.of(c.publish_stamp_ns, observed_ns);
+                    Self::json(buffer, channel, t, &c)
+                }
+                None => Ok(()),
+            },
+            Observation::Status(s) => self.status(&s, observed_ns),
             Observation::End { now_ns, end } => {
                 self.ended = true;
-                self.write(self.ids.end, *now_ns, end)
+                let t = clock.of(now_ns, observed_ns);
+                self.log_line(
+                    log::Level::Info,
+                    t,
+                    format!(
+                        "run {} ended: {} ({}) after {:.1} s",
+                        end.run_id,
+                        end.outcome.as_str(),
+                        end.reason,
+                        end.wall_time_s
+                    ),
+                );
+                Self::json(
+                    &mut self.buffer,
+                    &mut self.end,
+                    t,
+                    &EndMessage { now_ns, end },
+                )
             }
         }
     }
 
-    /// A world state; on monitored ticks also the Foxglove poses.
-    fn world(&mut self, w: &WorldState) -> anyhow::Result<()> {
-        self.write(self.ids.world, w.truth_stamp_ns, w)?;
-        if w.tick.is_multiple_of(self.monitor_every) {
-            let since = w.truth_stamp_ns.saturating_sub(self.epoch_ns);
-            let object = PoseInFrame::new(since, &w.object_pose);
-            self.write(self.ids.object_pose, w.truth_stamp_ns, &object)?;
-            let robots = PosesInFrame::new(since, w.robots().iter().map(|r| &r.pose));
-            self.write(self.ids.robot_poses, w.truth_stamp_ns, &robots)?;
+    /// A world state; now and then also the bodies' frames and the scene.
+    fn world(&mut self, w: &WorldState, observed_ns: u64) -> anyhow::Result<()> {
+        let t = self.clock.of(w.truth_stamp_ns, observed_ns);
+        Self::json(&mut self.buffer, &mut self.world, t, w)?;
+        if w.tick.is_multiple_of(self.tf_every) {
+            let stamp = timestamp(t);
+            self.tf.log(&self.geometry.transforms(w, stamp), t);
+            if w.tick.is_multiple_of(self.scene_every) {
+                self.scene
+                    .log(&self.geometry.scene(w, &self.agents, stamp), t);
+            }
         }
         Ok(())
     }
 
-    /// Samples of a robot outside the run have no channel and are not recorded.
-    fn estimate(&mut self, e: &Estimate) -> anyhow::Result<()> {
-        match self.ids.estimates.get(e.robot_id as usize) {
-            Some(&channel) => self.write(channel, e.publish_stamp_ns, e),
-            None => Ok(()),
+    fn status(&mut self, s: &AgentStatus, observed_ns: u64) -> anyhow::Result<()> {
+        let i = s.robot_id as usize;
+        let Some(channel) = self.statuses.get_mut(i) else {
+            return Ok(());
+        };
+        let t = self.clock.of(s.stamp_ns, observed_ns);
+        Self::json(&mut self.buffer, channel, t, &StatusMessage::new(s))?;
+        let view = AgentView::of(s);
+        let before = std::mem::replace(&mut self.agents[i], view);
+        if before.mode != view.mode {
+            let name = |v: AgentView| v.mode.map_or("none", |m| m.as_str());
+            self.log_line(
+                log::Level::Info,
+                t,
+                format!("robot-{i}: {} -> {}", name(before), name(view)),
+            );
         }
-    }
-
-    fn control(&mut self, c: &Control) -> anyhow::Result<()> {
-        match self.ids.controls.get(c.robot_id as usize) {
-            Some(&channel) => self.write(channel, c.publish_stamp_ns, c),
-            None => Ok(()),
-        }
-    }
-
-    fn status(&mut self, s: &AgentStatus) -> anyhow::Result<()> {
-        match self.ids.statuses.get(s.robot_id as usize) {
-            Some(&channel) => self.write(channel, s.stamp_ns, &StatusMessage::new(s)),
-            None => Ok(()),
-        }
+        Ok(())
     }
 
     fn attach(&mut self, name: &str, media_type: &str, data: &[u8]) -> anyhow::Result<()> {
-        self.writer.attach(&mcap::Attachment {
+        self.mcap.attach(&foxglove::McapAttachment {
             log_time: 0,
             create_time: 0,
             name: name.to_string(),
@@ -202,11 +392,15 @@ impl McapWriter {
         Ok(())
     }
 
-    /// Closes the file (its summary and index make it readable), then reports a missing end.
-    fn finish(mut self) -> anyhow::Result<PathBuf> {
-        self.writer.finish()?;
-        let mut inner = self.writer.into_inner();
-        inner.flush()?;
+    /// Closes the file (its summary and index make it readable) and stops the live server,
+    /// then reports a missing end.
+    fn finish(self) -> anyhow::Result<PathBuf> {
+        let mut file = self.mcap.close()?;
+        file.flush()?;
+        if let Some(live) = self.live {
+            live.stop();
+        }
+        drop(self.ctx);
         if !self.ended {
             bail!(
                 "{}: the run ended without its end being recorded",
@@ -217,55 +411,86 @@ impl McapWriter {
     }
 }
 
+/// `ns` since the Unix epoch as an RFC 3339 UTC time, to the second.
+pub(super) fn rfc3339_utc(ns: u64) -> String {
+    let secs = ns / 1_000_000_000;
+    let (days, rest) = (secs / 86_400, secs % 86_400);
+    // Days to a civil date (H. Hinnant's algorithm, days since 1970-01-01).
+    let z = days as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}Z",
+        rest / 3600,
+        rest % 3600 / 60,
+        rest % 60
+    )
+}
+
 /// One thing to record, handed to the writer thread (boxed: the hand-over queue holds
-/// thousands, and a status is 200 bytes).
+/// thousands, and a status is 200 bytes), with the wall time the launcher handed it over.
 enum Entry {
-    Observation(Box<Observation>),
+    Observation(Box<Observation>, u64),
     Attach {
         name: String,
         media_type: String,
         data: Vec<u8>,
     },
+    Log(String),
 }
 
-/// Writes `run.mcap` as the run goes, on a thread of its own so that encoding and compressing
-/// never hold up the launcher's look (in lockstep the whole group waits for it). Observations
-/// are written in the order the launcher made them, which is the order `caging report` replays
-/// them in; nothing is dropped (the hand-over blocks when the writer falls behind).
+/// Writes `run.mcap` as the run goes (and serves it live with `--live`), on a thread of its
+/// own so that encoding, drawing the scene and compressing never hold up the launcher's look (in
+/// lockstep the whole group waits for it). Observations are written in the order the launcher
+/// made them, which is the order `caging report` replays them in; nothing is dropped from the
+/// file (the hand-over blocks when the writer falls behind; a slow live client loses messages
+/// instead, in the SDK's per-client queue).
 pub struct Recorder {
     tx: crossbeam_channel::Sender<Entry>,
     handle: std::thread::JoinHandle<anyhow::Result<PathBuf>>,
+    live_port: Option<u16>,
 }
 
 impl Recorder {
-    /// Starts recording to `path` for a run of `robot_count` robots whose stamps count from
-    /// `epoch_ns`; the Foxglove poses are written on every `monitor_every`-th world tick (the
-    /// ones the truth monitor checks). `metadata` is written as the file's `caging` metadata.
-    pub fn create(
-        path: &Path,
-        robot_count: usize,
-        epoch_ns: u64,
-        monitor_every: u64,
-        metadata: BTreeMap<String, String>,
-    ) -> anyhow::Result<Self> {
-        let mut writer = McapWriter::create(path, robot_count, epoch_ns, monitor_every, metadata)?;
+    /// Starts recording (and serving, with `setup.live`) the run `setup` describes.
+    pub fn create(setup: RecordingSetup<'_>) -> anyhow::Result<Self> {
+        let mut writer = Writer::create(setup)?;
+        let live_port = writer.live.as_ref().map(LiveServer::port);
         let (tx, rx) = crossbeam_channel::bounded::<Entry>(4096);
         let handle = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || {
                 for entry in rx.iter() {
                     match entry {
-                        Entry::Observation(observation) => writer.observe(&observation)?,
+                        Entry::Observation(observation, observed_ns) => {
+                            writer.observe(*observation, observed_ns)?
+                        }
                         Entry::Attach {
                             name,
                             media_type,
                             data,
                         } => writer.attach(&name, &media_type, &data)?,
+                        Entry::Log(line) => writer.log_line(log::Level::Info, now_unix_ns(), line),
                     }
                 }
                 writer.finish()
             })?;
-        Ok(Self { tx, handle })
+        Ok(Self {
+            tx,
+            handle,
+            live_port,
+        })
+    }
+
+    /// The port the live view is served on, if it is.
+    pub fn live_port(&self) -> Option<u16> {
+        self.live_port
     }
 
     fn send(&self, entry: Entry) -> anyhow::Result<()> {
@@ -275,9 +500,17 @@ impl Recorder {
             .map_err(|_| anyhow::anyhow!("the recording's writer stopped (see the end of the run)"))
     }
 
-    /// Records one observation on its channel: the recorder's only input of messages.
+    /// Records one observation on its channel: the recorder's only input of samples.
     pub fn observe(&self, observation: &Observation) -> anyhow::Result<()> {
-        self.send(Entry::Observation(Box::new(observation.clone())))
+        self.send(Entry::Observation(
+            Box::new(observation.clone()),
+            now_unix_ns(),
+        ))
+    }
+
+    /// Records one of the launcher's log lines (`foxglove.Log`, level info).
+    pub fn log(&self, line: impl Into<String>) -> anyhow::Result<()> {
+        self.send(Entry::Log(line.into()))
     }
 
     /// Attaches a file (name, media type, contents) to the recording.
@@ -289,8 +522,9 @@ impl Recorder {
         })
     }
 
-    /// Waits for the writer and closes the file. The run's end must have been observed
-    /// ([`Observation::End`]); without it the file is closed all the same, and this fails.
+    /// Waits for the writer, closes the file and stops the live server. The run's end must
+    /// have been observed ([`Observation::End`]); without it the file is closed all the same,
+    /// and this fails.
     pub fn finish(self) -> anyhow::Result<PathBuf> {
         drop(self.tx);
         match self.handle.join() {
