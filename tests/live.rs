@@ -16,7 +16,9 @@ use foxglove::ws_protocol::server::ServerMessage;
 use tungstenite::client::IntoClientRequest;
 use tungstenite::{Message, WebSocket};
 
-const SUBPROTOCOL: &str = "foxglove.websocket.v1";
+/// The Foxglove WebSocket protocol, v1, as this SDK's server names it (it took over from
+/// `foxglove.websocket.v1`; `foxglove.sdk.v1.1` would advertise schemas through a table).
+const SUBPROTOCOL: &str = "foxglove.sdk.v1";
 
 fn connect(port: u16) -> WebSocket<TcpStream> {
     let mut request = format!("ws://127.0.0.1:{port}")
