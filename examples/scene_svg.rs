@@ -10,7 +10,7 @@
 //! last one, and the object's path up to then.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::Path;
 
 use anyhow::{Context, bail};
 use caging::recording::{SCENE, TF};
@@ -94,7 +94,7 @@ fn main() -> anyhow::Result<()> {
     let Some((scene, frames)) = chosen else {
         bail!("{recording} has no {SCENE} messages");
     };
-    draw(&scene, &frames, &path, &PathBuf::from(output))?;
+    draw(&scene, &frames, &path, Path::new(output))?;
     println!("{output}: {} entities drawn", scene.entities.len());
     Ok(())
 }
@@ -103,7 +103,7 @@ fn draw(
     scene: &SceneUpdate,
     frames: &BTreeMap<String, Planar>,
     path: &[(f64, f64)],
-    output: &PathBuf,
+    output: &Path,
 ) -> anyhow::Result<()> {
     let place = |e: &SceneEntity| frames.get(&e.frame_id).copied().unwrap_or(WORLD);
     let outline = |e: &SceneEntity, points: &[Point3]| -> Vec<(f64, f64)> {
