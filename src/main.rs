@@ -162,6 +162,7 @@ fn check(scenario: &Path) -> u8 {
     );
     println!("robot_starts = {:?}", resolved.robot_starts);
     println!("perception_latency_ticks = {}", resolved.latency_ticks);
+    print_margins(&resolved);
     for (i, t) in resolved.agent_timing.iter().enumerate() {
         println!(
             "agent robot-{i}: period {} ms, budget {} ms, overrun policy {:?}",
@@ -169,6 +170,46 @@ fn check(scenario: &Path) -> u8 {
         );
     }
     SUCCESS
+}
+
+/// The derived margins, the values in force (with overrides) and the feasibility test.
+fn print_margins(resolved: &caging_runtime::ResolvedScenario) {
+    let m = &resolved.margins;
+    let c = resolved.controller_config();
+    let o = &resolved.scenario.controller;
+    let tag = |set: bool| if set { "  (override)" } else { "" };
+    println!(
+        "\n# margins (derived from the object, footprints, n = {} and perception)",
+        m.robots
+    );
+    println!(
+        "eps_pair_m = {:.4}    # pair error bound (noise part {:.4})",
+        m.eps_pair, m.eps_noise
+    );
+    println!("g_touch_m = {:.4}     # G of touching robots", m.g_touch);
+    println!("g_star_m = {:.4}      # target pair overlap", m.g_star);
+    println!("delta1_m = {:.4}{}", c.delta1, tag(o.delta1_m.is_some()));
+    println!("delta2_m = {:.4}{}", c.delta2, tag(o.delta2_m.is_some()));
+    println!(
+        "hysteresis_m = {:.4}{}",
+        c.hysteresis,
+        tag(o.hysteresis_m.is_some())
+    );
+    println!(
+        "slot_radius_m = {:.4}  # clearance ring {:.4}",
+        m.slot_radius, m.clearance_radius
+    );
+    println!("contact_tolerance_m = {:.4}", c.contact_tolerance);
+    println!("approach_tolerance_m = {:.4}", c.approach_tolerance);
+    println!("reapproach_gap_m = {:.4}", c.reapproach_gap);
+    let f = resolved.feasibility(resolved.robot_count());
+    println!(
+        "feasible = {}        # longest ring {:.3} m vs {:.3} m needed; at least {} robots",
+        f.feasible, f.reach, f.ring_perimeter, f.min_robots
+    );
+    if let Some(reason) = resolved.infeasible_reason(resolved.robot_count()) {
+        println!("# {reason}");
+    }
 }
 
 /// `caging report`: 0 when rebuilt, 2 for an unreadable recording (or output folder), 70

@@ -51,6 +51,9 @@ pub struct RunFacts {
     pub time_limit_s: f64,
     /// Lockstep only: wall-clock seconds since the start.
     pub lockstep_wall_s: Option<f64>,
+    /// Why the running agents cannot cage the object (the closed-form feasibility test), if
+    /// they cannot.
+    pub infeasible: Option<String>,
 }
 
 /// The outcome the facts call for, with its reason, or `None` to go on. The rules are tried
@@ -82,6 +85,13 @@ pub fn decide(facts: &RunFacts) -> Option<(Outcome, String)> {
         && !facts.any_stalled
     {
         return Some((Outcome::Aborted, "fewer than 3 agents remain".to_string()));
+    }
+    // Waiting for the time limit would change nothing: say why and stop.
+    if let Some(reason) = &facts.infeasible
+        && facts.infra_death.is_none()
+        && !facts.any_stalled
+    {
+        return Some((Outcome::Infeasible, reason.clone()));
     }
     if facts
         .uncaged_for_s
@@ -233,6 +243,27 @@ mod tests {
             ..healthy()
         };
         assert_eq!(decide(&three), None);
+    }
+
+    #[test]
+    fn an_infeasible_team_ends_the_run_with_its_reason_unless_a_process_is_only_stalled() {
+        let reason = "infeasible: 3 robots of footprint disc r=0.08 m cannot cage".to_string();
+        let facts = RunFacts {
+            agents_running: 3,
+            infeasible: Some(reason.clone()),
+            ..healthy()
+        };
+        assert_eq!(decide(&facts), Some((Outcome::Infeasible, reason)));
+        let stalled = RunFacts {
+            any_stalled: true,
+            ..facts.clone()
+        };
+        assert_eq!(decide(&stalled), None);
+        let reached = RunFacts {
+            goal_reached_s: Some(3.0),
+            ..facts
+        };
+        assert_eq!(decide(&reached).map(|(o, _)| o), Some(Outcome::GoalReached));
     }
 
     #[test]

@@ -40,6 +40,8 @@ pub enum Outcome {
     Timeout,
     ClosureLost,
     Aborted,
+    /// The living robots cannot cage the object at the derived margins (closed-form test).
+    Infeasible,
 }
 
 impl Outcome {
@@ -50,6 +52,7 @@ impl Outcome {
             Self::Timeout => "timeout",
             Self::ClosureLost => "closure_lost",
             Self::Aborted => "aborted",
+            Self::Infeasible => "infeasible",
         }
     }
 }
@@ -222,6 +225,7 @@ mod tests {
             Outcome::Timeout,
             Outcome::ClosureLost,
             Outcome::Aborted,
+            Outcome::Infeasible,
         ] {
             assert_eq!(
                 serde_json::to_value(outcome).unwrap(),

@@ -193,6 +193,10 @@ struct Live<'a> {
     /// world-sim or vision-stub died (the first of them), and when.
     infra_dead: Option<(String, Instant)>,
     last_progress: Instant,
+    /// The feasibility test's verdict by number of running agents (None: feasible), worked
+    /// out once at the start; the last count it was printed for.
+    infeasible: Vec<Option<String>>,
+    feasibility_told: Option<usize>,
 }
 
 impl<'a> Live<'a> {
@@ -246,6 +250,10 @@ impl<'a> Live<'a> {
             reaped_by_faults: Vec::new(),
             infra_dead: None,
             last_progress: Instant::now(),
+            infeasible: (0..=resolved.robot_count())
+                .map(|n| resolved.infeasible_reason(n))
+                .collect(),
+            feasibility_told: None,
         })
     }
 
@@ -296,6 +304,7 @@ impl<'a> Live<'a> {
             follower.ack(trigger)?;
         }
         let unexpected_death = self.handle_exits();
+        self.tell_feasibility(&running);
         let outcome = decide(&self.facts(&running, unexpected_death));
         self.print_progress(&running);
         Ok(outcome)
@@ -412,11 +421,13 @@ impl<'a> Live<'a> {
             .uncaged_since_s()
             .zip(self.monitor.latest_world())
             .map(|(since, w)| w.sim_time_ns as f64 / 1e9 - since);
+        let agents_running = running.iter().filter(|r| **r).count();
         RunFacts {
+            infeasible: self.infeasible.get(agents_running).cloned().flatten(),
             goal_reached_s: self.monitor.goal_reached(),
             unexpected_death,
             infra_death,
-            agents_running: running.iter().filter(|r| **r).count(),
+            agents_running,
             faults_pending: !self.schedule.is_empty(),
             any_stalled: self.supervisor.children().iter().any(|c| c.stalled),
             uncaged_for_s,
@@ -424,6 +435,21 @@ impl<'a> Live<'a> {
             elapsed_s: self.elapsed_s,
             time_limit_s: self.options.resolved.scenario.time_limit_s,
             lockstep_wall_s: self.lockstep().then(|| self.start.elapsed().as_secs_f64()),
+        }
+    }
+
+    /// A progress line when a loss makes the team infeasible (at the start and after every
+    /// loss the count changes).
+    fn tell_feasibility(&mut self, running: &[bool]) {
+        let n = running.iter().filter(|r| **r).count();
+        if self.feasibility_told == Some(n) {
+            return;
+        }
+        self.feasibility_told = Some(n);
+        if let Some(Some(reason)) = self.infeasible.get(n)
+            && !self.options.quiet
+        {
+            eprintln!("caging: t={:.2}s {reason}", self.elapsed_s);
         }
     }
 

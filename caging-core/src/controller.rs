@@ -175,6 +175,17 @@ pub struct ControllerConfig {
     /// A robot in Enclose whose winding margin is below −this (rad), i.e. the team is
     /// clustered on one side, and that is far from its slot goes back to Approach.
     pub reapproach_winding: f64,
+    /// Gap (m) a re-forming robot keeps from a lost body beyond both bounding radii.
+    pub reform_separation: f64,
+    /// Distance (m) over which the re-forming velocity ramps up to k1.
+    pub reform_ramp: f64,
+    /// The pair overlap G* the slot ring is sized for (m); None: the band's middle. The
+    /// derived margins set it to the G of the clearance ring, kept inside [δ2, δ1].
+    pub target_overlap: Option<f64>,
+    /// Control steps a claim survives a failed closure test whose pairs still overlap by
+    /// more than δ1 + 2·hysteresis with the winding intact: one noisy perception frame does
+    /// not stop transport. 0 leaves at the first failure.
+    pub claim_grace_steps: u32,
 }
 
 impl Default for ControllerConfig {
@@ -198,6 +209,10 @@ impl Default for ControllerConfig {
             angle_margin: 0.02,
             contact_tolerance: 0.01,
             reapproach_winding: 0.5,
+            reform_separation: 0.02,
+            reform_ramp: 0.1,
+            target_overlap: None,
+            claim_grace_steps: 0,
         }
     }
 }
@@ -308,6 +323,8 @@ impl ControllerConfig {
             ("angle_margin", self.angle_margin),
             ("contact_tolerance", self.contact_tolerance),
             ("reapproach_winding", self.reapproach_winding),
+            ("reform_separation", self.reform_separation),
+            ("reform_ramp", self.reform_ramp),
         ];
         for (field, value) in fields {
             if !value.is_finite() {
@@ -324,6 +341,7 @@ impl ControllerConfig {
             ("approach_tolerance", self.approach_tolerance),
             ("approach_gain", self.approach_gain),
             ("reapproach_gap", self.reapproach_gap),
+            ("reform_ramp", self.reform_ramp),
         ] {
             if value <= 0.0 {
                 return Err(ConfigError::NotPositive { field, value });
@@ -335,6 +353,7 @@ impl ControllerConfig {
             ("approach_radius_margin", self.approach_radius_margin),
             ("contact_tolerance", self.contact_tolerance),
             ("reapproach_winding", self.reapproach_winding),
+            ("reform_separation", self.reform_separation),
         ] {
             if value < 0.0 {
                 return Err(ConfigError::Negative { field, value });
@@ -392,6 +411,10 @@ pub struct ControlInput {
     /// members of a virtual ring whose pairs the living robots keep overlapping, so the cage
     /// they were part of holds while the living robots re-form (beyond the paper).
     pub lost: [bool; MAX_ROBOTS],
+    /// Extra position uncertainty (m) of each teammate's pose beyond what the band's margins
+    /// cover: a teammate not seen for a while is predicted where it was last seen, with an
+    /// uncertainty growing at the speed limit. A pair's overlap threshold drops by it.
+    pub pose_uncertainty: [f64; MAX_ROBOTS],
 }
 
 impl Default for ControlInput {
@@ -406,6 +429,7 @@ impl Default for ControlInput {
             team_closed: false,
             object_at_goal: false,
             lost: [false; MAX_ROBOTS],
+            pose_uncertainty: [0.0; MAX_ROBOTS],
         }
     }
 }
@@ -496,6 +520,8 @@ pub struct Controller {
     coeff_left: i8,
     coeff_right: i8,
     object_radius: f64,
+    /// Consecutive failed closure tests a claim has survived (see `claim_grace_steps`).
+    claim_misses: u32,
 }
 
 /// The band coefficient of eq. 3 with hysteresis: ±1 is held until G is `h` inside the band.
@@ -538,6 +564,7 @@ impl Controller {
             positions: [DVec2::ZERO; MAX_ROBOTS],
             coeff_left: 0,
             coeff_right: 0,
+            claim_misses: 0,
         })
     }
 
@@ -568,15 +595,19 @@ impl Controller {
         self.cage_radius(n).max(clear)
     }
 
-    /// Radius of the ring of `n` evenly spaced robots whose neighbours overlap at
-    /// G = (δ1 + δ2)/2 whatever the chord direction.
+    /// Radius of the ring of `n` evenly spaced robots whose neighbours overlap at the target
+    /// G (`target_overlap`, else (δ1 + δ2)/2) whatever the chord direction.
     fn cage_radius(&self, n: usize) -> f64 {
         let c = &self.config;
         let inflate = match self.geometry.shape() {
             RobotShape::Disc { radius } => 2.0 * radius,
             _ => 0.0,
         };
-        let reach = self.geometry.body().min_offset() + inflate + 0.5 * (c.delta1 + c.delta2);
+        let target = c
+            .target_overlap
+            .filter(|g| g.is_finite())
+            .map_or(0.5 * (c.delta1 + c.delta2), |g| g.clamp(c.delta2, c.delta1));
+        let reach = self.geometry.body().min_offset() + inflate + target;
         reach / (2.0 * (PI / n.max(3) as f64).sin())
     }
 
@@ -679,6 +710,16 @@ impl Controller {
         };
         let (left, right) = (pose_of(l), pose_of(r));
         let staying = self.mode.claims_closure();
+        // A neighbour seen long ago may have moved: the pair must overlap by that much more.
+        let uncertainty = |k: usize| {
+            let u = input.pose_uncertainty[k];
+            if k == me || !u.is_finite() {
+                0.0
+            } else {
+                u.max(0.0)
+            }
+        };
+        let widen = uncertainty(l).max(uncertainty(r));
         let report = closure_test(&ClosureInput {
             geometry: &self.geometry,
             object: input.object,
@@ -689,7 +730,7 @@ impl Controller {
                 c.delta1 + c.hysteresis
             } else {
                 c.delta1
-            },
+            } - widen,
             angle_margin: c.angle_margin,
             contact_tolerance: c.contact_tolerance,
         });
@@ -739,9 +780,23 @@ impl Controller {
             Mode::Enclose if far && !reforming && (clustered || gl.max(gr) > c.reapproach_gap) => {
                 Mode::Approach
             }
+            // Claim hysteresis: a mild failure (every pair still overlapping by the band's
+            // margin, the chain still winding) is ridden out for a few steps.
+            Mode::MaintainClosure | Mode::GoToGoal | Mode::Done
+                if !report.closed
+                    && self.claim_misses < c.claim_grace_steps
+                    && gl.max(gr) <= c.delta1 + 2.0 * c.hysteresis - widen
+                    && report.winding_margin > 0.0 =>
+            {
+                self.claim_misses += 1;
+                mode
+            }
             Mode::MaintainClosure | Mode::GoToGoal | Mode::Done if !report.closed => Mode::Enclose,
             m => m,
         };
+        if report.closed || !mode.claims_closure() {
+            self.claim_misses = 0;
+        }
         if mode.claims_closure() {
             let leave_done = (q - c.goal).length() > c.goal_tolerance + c.hysteresis;
             // Done is entered within the goal tolerance and left only beyond it + hysteresis.
@@ -873,8 +928,8 @@ impl Controller {
         let o_hi = lost_right.map_or(gap, |p| ccw(a_l, ang(p.position)).max(o_own));
         let rho = (own - q).length().max(1e-9);
         // Keep clear of lost bodies: pushing one into the object would jam it.
-        let sep =
-            ((2.0 * self.geometry.robot_bounding_radius() + 0.02) / rho).min(0.5 * (o_hi - o_lo));
+        let sep = ((2.0 * self.geometry.robot_bounding_radius() + c.reform_separation) / rho)
+            .min(0.5 * (o_hi - o_lo));
         let target = (0.5 * gap).clamp(o_lo + sep, o_hi - sep);
         let dang = target - o_own;
         let er = (own - q) / rho;
@@ -888,8 +943,9 @@ impl Controller {
         } else {
             self.cage_radius(self.ring.len())
         };
-        let tangential = ((dang * rho) / 0.1).clamp(-1.0, 1.0);
-        let u = et * tangential * c.k1 + er * ((rho_star - rho) / 0.1).clamp(-1.0, 1.0) * c.k1;
+        let tangential = ((dang * rho) / c.reform_ramp).clamp(-1.0, 1.0);
+        let radial = ((rho_star - rho) / c.reform_ramp).clamp(-1.0, 1.0);
+        let u = et * tangential * c.k1 + er * radial * c.k1;
         // In contact, the blocked radial part slides along the surface only towards the target.
         let around = if tangential.abs() > 0.1 {
             et * tangential.signum()

@@ -12,6 +12,8 @@
 //!   (Propositions 1 and 2) plus a winding condition.
 //! - [`controller`]: the switched controller of Fig. 8 (eqs. 3-6), whose MaintainClosure mode
 //!   keeps closure (eq. 7, Proposition 4).
+//! - [`margins`]: the band, slot radius and length thresholds derived from the geometry, the
+//!   team size and the perception error, and the closed-form feasibility test.
 //! - [`ring`]: the counter-clockwise order of the living robots about the object.
 //! - [`truth`]: exact translational caging from true poses, for monitoring (allocates).
 //!
@@ -72,6 +74,7 @@ pub mod closure;
 pub mod constraint;
 pub mod controller;
 pub mod difference_body;
+pub mod margins;
 pub mod polygon;
 pub mod ring;
 pub mod truth;
@@ -86,5 +89,6 @@ pub use controller::{
     Mode, UnknownKinematics,
 };
 pub use difference_body::{DifferenceBody, HalfPlane};
+pub use margins::{Feasibility, MarginError, MarginInputs, Margins};
 pub use polygon::{ConvexPolygon, PolygonError};
 pub use ring::Ring;

@@ -162,6 +162,11 @@ pub struct Agent {
     /// living robots have re-closed without them.
     lost: [bool; MAX_ROBOTS],
     lost_since_ns: u64,
+    /// Speed limit (m/s): how fast an unseen teammate's pose uncertainty grows.
+    max_speed: f64,
+    /// Age of a teammate pose (since receipt) the derived margins already cover: one
+    /// perception frame and one control period.
+    pose_covered_ns: u64,
 }
 
 /// Lost bodies are released after this long even if the team never re-closed (re-closing
@@ -211,6 +216,8 @@ impl Agent {
             last_alive: [0; MAX_ROBOTS],
             lost: [false; MAX_ROBOTS],
             lost_since_ns: 0,
+            max_speed: s.robots.max_speed_mps,
+            pose_covered_ns: ms(1e3 / s.perception.rate_hz + resolved.agent_timing[robot].period_ms),
         })
     }
 
@@ -345,6 +352,16 @@ impl Agent {
                 }
             }
             input.valid[k] = alive;
+            // Unseen this frame (a dropout): predicted where last seen, uncertain by how far it
+            // could have gone since.
+            input.pose_uncertainty[k] = if k == self.robot {
+                0.0
+            } else {
+                let unseen_ns = now_ns
+                    .saturating_sub(self.teammates[k].pose_seen_ns)
+                    .saturating_sub(self.pose_covered_ns);
+                self.max_speed * unseen_ns as f64 / 1e9
+            };
             input.teammates[k] = if k == self.robot {
                 input.own
             } else {

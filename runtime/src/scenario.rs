@@ -12,7 +12,8 @@ use std::time::Duration;
 /// `"differential_drive"` in a scenario file).
 pub use caging_core::Kinematics;
 use caging_core::{
-    CageGeometry, ConfigError, ControllerConfig, ConvexPolygon, MAX_ROBOTS, RobotShape,
+    CageGeometry, ConfigError, ControllerConfig, ConvexPolygon, Feasibility, MAX_ROBOTS,
+    MarginError, MarginInputs, Margins, RobotShape,
 };
 use glam::DVec2;
 use parry2d_f64::math::Pose as ParryPose;
@@ -50,6 +51,15 @@ pub enum ScenarioError {
         #[source]
         source: ConfigError,
     },
+    /// A value breaks the rules of the derived margins (an override of δ1 or δ2 that would
+    /// make claims unsound or the jamming guard unreachable), or none can be derived.
+    #[error("scenario field `{field}` = {value}: {source}")]
+    Margins {
+        field: String,
+        value: String,
+        #[source]
+        source: MarginError,
+    },
     /// Two bodies start inside one another deeper than the physics tolerates.
     #[error(
         "scenario field `{field}`: {a} and {b} overlap by {overlap_mm:.1} mm at the start, \
@@ -72,6 +82,7 @@ impl ScenarioError {
         match self {
             ScenarioError::Invalid { field, .. }
             | ScenarioError::Controller { field, .. }
+            | ScenarioError::Margins { field, .. }
             | ScenarioError::StartOverlap { field, .. } => Some(field),
             ScenarioError::Io { .. } | ScenarioError::Parse { .. } => None,
         }
@@ -214,15 +225,16 @@ pub struct ControllerSpec {
     /// Gain of the goal term u_T (eqs. 4, 6).
     #[serde(default = "defaults::k2")]
     pub k2: f64,
-    /// δ1 < 0 (m): G above it means "too far" from a neighbour.
-    #[serde(default = "defaults::delta1")]
-    pub delta1_m: f64,
-    /// δ2 < δ1 (m): G below it means "too close" (jamming).
-    #[serde(default = "defaults::delta2")]
-    pub delta2_m: f64,
-    /// Hysteresis on mode switches (m of G).
-    #[serde(default = "defaults::hysteresis")]
-    pub hysteresis_m: f64,
+    /// δ1 < 0 (m): G above it means "too far" from a neighbour. Unset: derived (see
+    /// caging-core's `margins`); set: an override `resolve` checks against the derivation.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub delta1_m: Option<f64>,
+    /// δ2 < δ1 (m): G below it means "too close" (jamming). Unset: derived.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub delta2_m: Option<f64>,
+    /// Hysteresis on mode switches (m of G). Unset: derived from the position noise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hysteresis_m: Option<f64>,
     /// Look-ahead distance of differential-drive tracking (m).
     #[serde(default = "defaults::lookahead")]
     pub lookahead_m: f64,
@@ -237,9 +249,9 @@ impl Default for ControllerSpec {
         Self {
             k1: defaults::k1(),
             k2: defaults::k2(),
-            delta1_m: defaults::delta1(),
-            delta2_m: defaults::delta2(),
-            hysteresis_m: defaults::hysteresis(),
+            delta1_m: None,
+            delta2_m: None,
+            hysteresis_m: None,
             lookahead_m: defaults::lookahead(),
             object_omega_max_rps: defaults::object_omega_max(),
         }
@@ -449,15 +461,6 @@ mod defaults {
     pub fn k2() -> f64 {
         0.15
     }
-    pub fn delta1() -> f64 {
-        -0.03
-    }
-    pub fn delta2() -> f64 {
-        -0.15
-    }
-    pub fn hysteresis() -> f64 {
-        0.01
-    }
     pub fn lookahead() -> f64 {
         0.1
     }
@@ -594,6 +597,9 @@ pub struct ResolvedScenario {
     pub agent_timing: Vec<AgentTiming>,
     /// Perception latency in whole simulator ticks.
     pub latency_ticks: u64,
+    /// The band, slot radius and length thresholds derived for this scenario (before the
+    /// overrides of `[controller]`).
+    pub margins: Margins,
 }
 
 impl ResolvedScenario {
@@ -720,15 +726,13 @@ impl ResolvedScenario {
         DVec2::new(self.scenario.goal.x, self.scenario.goal.y)
     }
 
-    /// The switched controller's configuration (caging-core) this scenario asks for.
+    /// The switched controller's configuration (caging-core) this scenario asks for: the
+    /// derived margins, then the scenario's overrides.
     pub fn controller_config(&self) -> ControllerConfig {
         let s = &self.scenario;
-        ControllerConfig {
+        let mut config = ControllerConfig {
             k1: s.controller.k1,
             k2: s.controller.k2,
-            delta1: s.controller.delta1_m,
-            delta2: s.controller.delta2_m,
-            hysteresis: s.controller.hysteresis_m,
             max_speed: s.robots.max_speed_mps,
             max_turn_rate: s.robots.max_turn_rate_rps,
             lookahead: s.controller.lookahead_m,
@@ -737,6 +741,92 @@ impl ResolvedScenario {
             // noisy estimate would leave the true object just outside it.
             goal_tolerance: 0.5 * s.goal.tolerance_m,
             ..ControllerConfig::default()
+        };
+        self.margins.apply(&mut config);
+        // A claim rides out one perception frame of failed tests.
+        let frame_ms = 1e3 / s.perception.rate_hz;
+        config.claim_grace_steps = (frame_ms / s.agents.period_ms).ceil().clamp(1.0, 100.0) as u32;
+        let c = &s.controller;
+        config.delta1 = c.delta1_m.unwrap_or(config.delta1);
+        config.delta2 = c.delta2_m.unwrap_or(config.delta2);
+        config.hysteresis = c.hysteresis_m.unwrap_or(config.hysteresis);
+        config
+    }
+
+    /// The margins with the scenario's δ1 override, for the feasibility test.
+    pub fn effective_margins(&self) -> Margins {
+        let delta1 = self.controller_config().delta1;
+        self.margins.clone().with_delta1(delta1)
+    }
+
+    /// Whether `robots` living robots can cage the object at this scenario's band.
+    pub fn feasibility(&self, robots: usize) -> Feasibility {
+        self.effective_margins().feasibility(robots)
+    }
+
+    /// The sentence a run prints and reports when `robots` robots cannot cage the object.
+    pub fn infeasible_reason(&self, robots: usize) -> Option<String> {
+        let f = self.feasibility(robots);
+        (!f.feasible).then(|| {
+            format!(
+                "infeasible: {robots} robots of footprint {} cannot cage the object ({}): the \
+                 longest ring they can close at delta1 = {:.3} m is {:.3} m, the object's needs \
+                 {:.3} m; at least {} robots are needed",
+                self.robot_footprint.describe(),
+                self.scenario.object.shape.describe(),
+                self.controller_config().delta1,
+                f.reach,
+                f.ring_perimeter,
+                f.min_robots,
+            )
+        })
+    }
+}
+
+/// What the margins are derived from in a scenario.
+fn margin_inputs(s: &Scenario, agent_timing: &[AgentTiming]) -> MarginInputs {
+    let period_ms = agent_timing.iter().map(|t| t.period_ms).fold(0.0, f64::max);
+    let p = &s.perception;
+    MarginInputs {
+        robots: s.robots.count,
+        position_std: p.position_std_m,
+        bound_sigma: p.bound_sigma,
+        pose_age_s: (p.latency_ms + 1e3 / p.rate_hz + period_ms) / 1e3,
+        period_s: period_ms / 1e3,
+        max_speed: s.robots.max_speed_mps,
+        k1: s.controller.k1,
+    }
+}
+
+impl ShapeSpec {
+    /// A short description for messages.
+    pub fn describe(&self) -> String {
+        match self {
+            ShapeSpec::Polygon { vertices } => format!("polygon of {} vertices", vertices.len()),
+            ShapeSpec::Regular {
+                sides,
+                circumradius_m,
+            } => format!("regular {sides}-gon of circumradius {circumradius_m} m"),
+            ShapeSpec::Rectangle { length_m, width_m } => {
+                format!("rectangle {length_m} x {width_m} m")
+            }
+            ShapeSpec::Disc { radius_m } => format!("disc of radius {radius_m} m"),
+        }
+    }
+}
+
+impl Footprint {
+    /// A short description for messages.
+    pub fn describe(&self) -> String {
+        match self {
+            Footprint::Disc { radius_m } => format!("disc r={radius_m} m"),
+            Footprint::Polygon { vertices } => {
+                format!(
+                    "polygon of {} vertices, radius {:.3} m",
+                    vertices.len(),
+                    self.radius()
+                )
+            }
         }
     }
 }
@@ -815,10 +905,22 @@ impl Scenario {
         positive("controller.k1", c.k1)?;
         positive("controller.k2", c.k2)?;
         // δ1 and δ2 (the band δ2 < δ1 < 0) and the hysteresis against them are checked by
-        // the controller's own configuration, below: the rule lives in caging-core only.
-        non_negative("controller.hysteresis_m", c.hysteresis_m)?;
+        // the controller's own configuration and the margins' rules, below: the rules live in
+        // caging-core only.
+        for (field, value) in [
+            ("controller.delta1_m", c.delta1_m),
+            ("controller.delta2_m", c.delta2_m),
+        ] {
+            if let Some(v) = value {
+                finite(field, v)?;
+            }
+        }
+        if let Some(h) = c.hysteresis_m {
+            non_negative("controller.hysteresis_m", h)?;
+        }
         positive("controller.lookahead_m", c.lookahead_m)?;
-        non_negative("controller.object_omega_max_rps", c.object_omega_max_rps)?;
+        // Δ = ω_max·ΔT: a zero bound would claim the object never turns.
+        positive("controller.object_omega_max_rps", c.object_omega_max_rps)?;
 
         let a = &self.agents;
         let mut agent_timing = vec![
@@ -920,6 +1022,16 @@ impl Scenario {
         }
         let latency_ticks = (p.latency_ms * w.rate_hz / 1e3).round() as u64;
 
+        let robot_shape = match &footprint {
+            Footprint::Disc { radius_m } => RobotShape::Disc { radius: *radius_m },
+            Footprint::Polygon { .. } => RobotShape::Polygon(
+                footprint
+                    .polygon()
+                    .ok_or_else(|| invalid("robots.footprint", "polygon", "not convex"))?,
+            ),
+        };
+        let margins = Margins::derive(&object, &robot_shape, &margin_inputs(self, &agent_timing))
+            .map_err(|e| self.margin_error(e))?;
         let resolved = ResolvedScenario {
             scenario: self.clone(),
             object_vertices: to_pairs(object.vertices()),
@@ -928,6 +1040,7 @@ impl Scenario {
             robot_starts,
             agent_timing,
             latency_ticks,
+            margins,
         };
         // The controller's own rules (the δ band, 2·k1 + k2 ≤ max speed for Proposition 4,
         // ...) and the geometry every agent builds are checked here, with the controller's
@@ -936,6 +1049,10 @@ impl Scenario {
             .controller_config()
             .validate()
             .map_err(|e| self.controller_error(e))?;
+        resolved
+            .margins
+            .check(&resolved.controller_config())
+            .map_err(|e| self.margin_error(e))?;
         CageGeometry::new(&object, resolved.robot_shape()).map_err(|e| {
             invalid(
                 "robots.footprint",
@@ -946,6 +1063,28 @@ impl Scenario {
         // world-sim trusts a resolved scenario: bodies must not start inside one another.
         resolved.check_start_overlaps()?;
         Ok(resolved)
+    }
+
+    /// The scenario field behind a margins error, with its value.
+    fn margin_error(&self, error: MarginError) -> ScenarioError {
+        let (field, value) = match &error {
+            MarginError::Rule { field, value, .. } => {
+                (scenario_field(field).to_string(), value.to_string())
+            }
+            MarginError::NoRoom { .. } | MarginError::BadInput { .. } => (
+                "perception.position_std_m".to_string(),
+                self.perception.position_std_m.to_string(),
+            ),
+            MarginError::Shape(_) => (
+                "robots.footprint".to_string(),
+                format!("{:?}", self.robots.footprint),
+            ),
+        };
+        ScenarioError::Margins {
+            field,
+            value,
+            source: error,
+        }
     }
 
     /// The scenario field behind a controller configuration error, with its value.

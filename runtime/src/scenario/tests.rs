@@ -7,6 +7,11 @@ fn error_field(text: &str) -> String {
     }
 }
 
+/// The default scenario with `line` added to its `[controller]` section (an override).
+fn with_controller(line: &str) -> String {
+    default_with("[controller]\n", &format!("[controller]\n{line}\n"))
+}
+
 fn default_with(find: &str, replace: &str) -> String {
     assert!(
         DEFAULT_SCENARIO_TOML.contains(find),
@@ -38,7 +43,7 @@ fn bad_values_name_their_field() {
         "robots.count"
     );
     assert_eq!(
-        error_field(&default_with("delta2_m = -0.15", "delta2_m = -0.01")),
+        error_field(&with_controller("delta2_m = -0.01")),
         "controller.delta2_m"
     );
     assert_eq!(
@@ -151,7 +156,7 @@ fn zero_length_walls_are_refused() {
 
 #[test]
 fn the_delta_band_is_the_controllers_rule_reported_on_the_scenario_field() {
-    let err = Scenario::from_toml(&default_with("delta1_m = -0.03", "delta1_m = 0.01"), "t")
+    let err = Scenario::from_toml(&with_controller("delta1_m = 0.01"), "t")
         .unwrap()
         .resolve()
         .unwrap_err();
@@ -161,9 +166,81 @@ fn the_delta_band_is_the_controllers_rule_reported_on_the_scenario_field() {
     };
     assert!(matches!(source, ConfigError::Thresholds { .. }), "{source}");
     assert_eq!(
-        error_field(&default_with("delta2_m = -0.15", "delta2_m = nan")),
+        error_field(&with_controller("delta2_m = nan")),
         "controller.delta2_m"
     );
+}
+
+#[test]
+fn an_override_of_delta1_above_the_pair_error_bound_is_refused_naming_it() {
+    let err = Scenario::from_toml(&with_controller("delta1_m = -0.005"), "t")
+        .unwrap()
+        .resolve()
+        .unwrap_err();
+    assert_eq!(err.field(), Some("controller.delta1_m"), "{err}");
+    assert!(matches!(err, ScenarioError::Margins { .. }), "{err}");
+    assert!(err.to_string().contains("eps_pair"), "{err}");
+}
+
+#[test]
+fn an_override_of_delta2_below_touching_is_refused_naming_it() {
+    let err = Scenario::from_toml(&with_controller("delta2_m = -0.5"), "t")
+        .unwrap()
+        .resolve()
+        .unwrap_err();
+    assert_eq!(err.field(), Some("controller.delta2_m"), "{err}");
+    assert!(err.to_string().contains("jamming guard"), "{err}");
+}
+
+#[test]
+fn an_override_inside_the_rules_is_used() {
+    let r = Scenario::from_toml(&with_controller("delta2_m = -0.2"), "t")
+        .unwrap()
+        .resolve()
+        .unwrap();
+    assert_eq!(r.controller_config().delta2, -0.2);
+    assert_eq!(r.controller_config().delta1, r.margins.delta1);
+}
+
+#[test]
+fn a_zero_object_omega_max_is_refused() {
+    assert_eq!(
+        error_field(&default_with(
+            "object_omega_max_rps = 1.0",
+            "object_omega_max_rps = 0.0"
+        )),
+        "controller.object_omega_max_rps"
+    );
+}
+
+#[test]
+fn noisier_perception_derives_a_band_further_below_zero() {
+    let quiet = Scenario::builtin_default().resolve().unwrap();
+    let mut s = Scenario::builtin_default();
+    s.perception.position_std_m = 0.012;
+    s.perception.latency_ms = 40.0;
+    let noisy = s.resolve().unwrap();
+    let (q, n) = (quiet.controller_config(), noisy.controller_config());
+    assert!(
+        n.delta1 + n.hysteresis < q.delta1 + q.hysteresis - 0.04,
+        "{n:?} vs {q:?}"
+    );
+    assert!(noisy.margins.eps_pair > quiet.margins.eps_pair);
+}
+
+#[test]
+fn a_team_reduced_below_the_feasible_size_gets_a_stated_reason() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/square-4.toml");
+    let r = Scenario::from_file(&path).unwrap().resolve().unwrap();
+    assert!(r.infeasible_reason(4).is_none());
+    let reason = r
+        .infeasible_reason(3)
+        .expect("3 discs cannot cage the square");
+    assert!(
+        reason.starts_with("infeasible: 3 robots of footprint disc"),
+        "{reason}"
+    );
+    assert!(reason.contains("at least 4 robots"), "{reason}");
 }
 
 #[test]
@@ -184,8 +261,17 @@ fn the_shipped_scenarios_resolve() {
         let path = entry.unwrap().path();
         if path.extension().is_some_and(|e| e == "toml") {
             let s = Scenario::from_file(&path).unwrap();
-            s.resolve()
+            // The band is derived, never hand-set, in what we ship.
+            assert_eq!(s.controller.delta1_m, None, "{}", path.display());
+            assert_eq!(s.controller.delta2_m, None, "{}", path.display());
+            let r = s
+                .resolve()
                 .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            assert!(
+                r.infeasible_reason(r.robot_count()).is_none(),
+                "{}: the whole team must be able to cage",
+                path.display()
+            );
             count += 1;
         }
     }

@@ -1,0 +1,532 @@
+//! Margins derived from the geometry, the team size and the perception settings, instead of
+//! hand-set metres of G (docs/architecture.md section 4, "Derived margins").
+//!
+//! The quantities, for an object O, robots of bounding radius r and D = O ⊕ (−O):
+//!
+//! - ε_pair, the worst-case error of a pair's G: both robots' position errors at
+//!   `bound_sigma` (√2·k·σ for independent errors), the age of the teammate pose (v_max·age)
+//!   and the relative motion over one control period (2·k1·T).
+//! - G_touch = −min h_D, the largest G two touching robots can read: below it no pair ever
+//!   gets, so a jamming threshold δ2 there could never fire.
+//! - The admissible interval for the band: δ1 + hysteresis ≤ −ε_pair (a claimed pair truly
+//!   overlaps) and δ2 − hysteresis ≥ G_touch + ε_pair (the jamming guard can fire).
+//! - The clearance ring R_c = circumradius(O) + r + c (c = r): where the slots sit when the
+//!   team is large enough. The G of neighbours on it, G_c = 2·R_c·sin(π/n) − min h_D − 2r_d
+//!   (r_d the disc radius, 0 for polygons), an upper bound whatever the pair direction.
+//! - G* = G_c clamped into the admissible interval shrunk by half the band width b; the band
+//!   is [δ2, δ1] = [G* − b/2, −ε_pair − hysteresis]: δ1 at the top, so closure means every
+//!   pair overlapping by more than its error whatever n (a team that loses robots can still
+//!   close), δ2 below the overlap the slots give. The slot radius is the ring at which
+//!   neighbours read G*, never inside R_c.
+//!
+//! Feasibility (closed form): a pair can read G ≤ δ1 only if its reference points are at most
+//! h_D(u) + 2r + δ1 apart, u the pair's direction (G ≥ |d| − h_D(û) − 2r). A ring of n robots
+//! whose chords turn evenly (by 2π/n, the shape the slots give it) is then at most
+//! max_θ Σ_k h_D(θ + 2πk/n) + n·(2r + δ1) long, while a ring of robots outside the object is
+//! at least as long as the boundary of O ⊕ B_ρ (ρ the footprint's inradius, the disc radius
+//! for discs). A team whose longest ring is shorter can never close.
+
+use crate::MAX_ROBOTS;
+use crate::constraint::{CageGeometry, RobotShape, ShapeError};
+use crate::controller::ControllerConfig;
+use crate::polygon::ConvexPolygon;
+use std::f64::consts::PI;
+
+/// Fewer robots than this never cage a convex object.
+pub const MIN_TEAM: usize = 3;
+
+/// What the margins are derived from, besides the object and the footprint.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MarginInputs {
+    /// Team size n.
+    pub robots: usize,
+    /// Position noise standard deviation of a perceived pose (m).
+    pub position_std: f64,
+    /// How many standard deviations the margins cover (k).
+    pub bound_sigma: f64,
+    /// Age of a fresh teammate pose when the controller uses it (s): perception latency, one
+    /// frame interval and one control period.
+    pub pose_age_s: f64,
+    /// Control period T (s).
+    pub period_s: f64,
+    /// Largest speed of a robot (m/s).
+    pub max_speed: f64,
+    /// Gain of the closure terms (m/s).
+    pub k1: f64,
+}
+
+/// The derived margins (all lengths in metres of G or of the plane).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Margins {
+    /// Team size they were derived for.
+    pub robots: usize,
+    /// Worst-case error of a pair's G (m).
+    pub eps_pair: f64,
+    /// The part of `eps_pair` from position noise alone (m).
+    pub eps_noise: f64,
+    /// G of two touching robots in the worst direction (m): −min h_D.
+    pub g_touch: f64,
+    /// Hysteresis on G (m).
+    pub hysteresis: f64,
+    /// Width b of the band's lower part: δ2 = G* − b/2 (m).
+    pub band: f64,
+    /// Target pair overlap G* (m), what the slot ring is sized for.
+    pub g_star: f64,
+    /// δ1 (m).
+    pub delta1: f64,
+    /// δ2 (m).
+    pub delta2: f64,
+    /// Clearance c of the slot ring beyond the object's circumradius and the robot (m).
+    pub clearance: f64,
+    /// Radius of the clearance ring R_c (m).
+    pub clearance_radius: f64,
+    /// G of evenly spaced neighbours on the clearance ring (m).
+    pub g_clearance_ring: f64,
+    /// Slot radius for the whole team (m).
+    pub slot_radius: f64,
+    /// Estimated penetration of the object that still counts as contact (m).
+    pub contact_tolerance: f64,
+    /// Distance to the slot at which Approach hands over (m).
+    pub approach_tolerance: f64,
+    /// G beyond which a robot far from its slot re-approaches (m).
+    pub reapproach_gap: f64,
+    /// Gap kept from a lost body while re-forming (m).
+    pub separation: f64,
+    /// Distance over which the re-forming velocity ramps to k1 (m).
+    pub ramp: f64,
+    /// Largest spacing of a pair's reference points at which G ≤ δ1 is possible in the most
+    /// favourable direction (m).
+    pub spacing_max: f64,
+    /// Smallest team that passes the feasibility test.
+    pub min_robots: usize,
+    /// Σ_k h_D over m evenly turning chords, maximised over the ring's rotation, by m (index
+    /// 0 to the team size: a team only shrinks).
+    #[serde(skip)]
+    pub chord_support: Vec<f64>,
+    /// 2r of the pair spacing bound (m).
+    #[serde(skip)]
+    pub pair_inflation: f64,
+    /// Perimeter of the shortest ring about the object (m).
+    pub ring_perimeter: f64,
+}
+
+/// Why the margins cannot be derived, or an override breaks their rules.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MarginError {
+    /// A NaN, infinite or out-of-range input.
+    #[error("margin input `{field}` = {value} must be finite and positive")]
+    BadInput {
+        /// The input.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// The object is too thin for the perception error: no band fits between touching and
+    /// the error bound.
+    #[error(
+        "no band fits: touching robots read G = {g_touch:.4} m and the pair error bound is \
+         {eps_pair:.4} m, leaving {room:.4} m for a band that needs more than 2·hysteresis = \
+         {need:.4} m"
+    )]
+    NoRoom {
+        /// G_touch (m).
+        g_touch: f64,
+        /// ε_pair (m).
+        eps_pair: f64,
+        /// Room between the two rules (m).
+        room: f64,
+        /// What the band needs (m).
+        need: f64,
+    },
+    /// A value (an override) breaks a rule of the derivation.
+    #[error("`{field}` = {value}: {rule} (limit {limit:.4})")]
+    Rule {
+        /// The [`ControllerConfig`] field.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+        /// The rule it breaks.
+        rule: &'static str,
+        /// The limit.
+        limit: f64,
+    },
+    /// The shapes cannot form a cage geometry.
+    #[error(transparent)]
+    Shape(#[from] ShapeError),
+}
+
+/// Whether a team can close a ring about the object at the band.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Feasibility {
+    /// Team size tested.
+    pub robots: usize,
+    /// The longest ring the team can close (m).
+    pub reach: f64,
+    /// Perimeter of the shortest ring (m).
+    pub ring_perimeter: f64,
+    /// Smallest team that passes the test.
+    pub min_robots: usize,
+    /// n ≥ 3 and the longest ring reaches round the object.
+    pub feasible: bool,
+}
+
+fn positive(field: &'static str, value: f64) -> Result<f64, MarginError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(value)
+    } else {
+        Err(MarginError::BadInput { field, value })
+    }
+}
+
+fn non_negative(field: &'static str, value: f64) -> Result<f64, MarginError> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(value)
+    } else {
+        Err(MarginError::BadInput { field, value })
+    }
+}
+
+/// Distance from the origin to the nearest edge line of a polygon containing it.
+fn inradius_about_origin(p: &ConvexPolygon) -> f64 {
+    let v = p.vertices();
+    let n = v.len();
+    (0..n)
+        .map(|i| {
+            let (a, b) = (v[i], v[(i + 1) % n]);
+            let e = b - a;
+            (e.perp_dot(-a) / e.length()).abs()
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+fn perimeter(p: &ConvexPolygon) -> f64 {
+    let v = p.vertices();
+    let n = v.len();
+    (0..n).map(|i| (v[(i + 1) % n] - v[i]).length()).sum()
+}
+
+impl Margins {
+    /// Derives every margin for `object`, robots of `shape` and `inputs`.
+    pub fn derive(
+        object: &ConvexPolygon,
+        shape: &RobotShape,
+        inputs: &MarginInputs,
+    ) -> Result<Self, MarginError> {
+        let geometry = CageGeometry::new(object, shape.clone())?;
+        let sigma = non_negative("position_std", inputs.position_std)?;
+        let k = positive("bound_sigma", inputs.bound_sigma)?;
+        let age = non_negative("pose_age_s", inputs.pose_age_s)?;
+        let period = positive("period_s", inputs.period_s)?;
+        let v_max = positive("max_speed", inputs.max_speed)?;
+        let k1 = positive("k1", inputs.k1)?;
+        let n = inputs.robots.max(MIN_TEAM);
+
+        let eps_noise = 2f64.sqrt() * k * sigma;
+        let eps_pair = eps_noise + v_max * age + 2.0 * k1 * period;
+        // A single frame's pair noise (1σ, √2·σ) must not flip a band coefficient or a claim:
+        // twice that, but never below 5 mm (numerical jitter of the physics).
+        let hysteresis = (2.0 * 2f64.sqrt() * sigma).max(0.005);
+
+        let body = geometry.body();
+        let h_min = body.min_offset();
+        let h_max = body
+            .vertices()
+            .iter()
+            .map(|v| v.length())
+            .fold(0.0, f64::max);
+        let r = geometry.robot_bounding_radius();
+        let (disc, rho) = match shape {
+            RobotShape::Disc { radius } => (*radius, *radius),
+            RobotShape::Point => (0.0, 0.0),
+            RobotShape::Polygon(p) => (0.0, inradius_about_origin(p)),
+        };
+        let g_touch = -h_min;
+        let top = -eps_pair - hysteresis;
+        let bottom = g_touch + eps_pair + hysteresis;
+        let room = top - bottom;
+        if room <= 2.0 * hysteresis {
+            return Err(MarginError::NoRoom {
+                g_touch,
+                eps_pair,
+                room,
+                need: 2.0 * hysteresis,
+            });
+        }
+
+        let clearance = r;
+        let clearance_radius = object.circumradius() + r + clearance;
+        let chord = |radius: f64| 2.0 * radius * (PI / n as f64).sin();
+        let g_clearance_ring = chord(clearance_radius) - h_min - 2.0 * disc;
+        // Wide enough for the noise and the hysteresis on both ends, and a quarter of the
+        // object's width or of the ring spacing (whichever is smaller) so the band is not a
+        // knife edge for the geometry either; never more than the room.
+        let band = (2.0 * eps_pair + 4.0 * hysteresis)
+            .max(0.25 * h_min.min(chord(clearance_radius)))
+            .min(room);
+        let g_star = g_clearance_ring.clamp(bottom + 0.5 * band, top - 0.5 * band);
+        // δ1 at the top of what the error bound allows: closure is every pair overlapping by
+        // more than the error, whatever the team size, so a team that loses robots can still
+        // claim it. The band reaches down to b/2 below G*, where the jamming guard starts.
+        let (delta1, delta2) = (top, g_star - 0.5 * band);
+        let cage_radius = (h_min + 2.0 * disc + g_star) / chord(1.0);
+        let slot_radius = cage_radius.max(clearance_radius);
+        let contact_tolerance = (k * sigma).max(0.005);
+        let approach_tolerance = 0.5 * clearance.max(0.02);
+        // The rotation θ that maximises the sum, sampled finely and then refined; h_D is
+        // Lipschitz (constant h_max), so the sampled maximum plus that constant times the
+        // step bounds the true one from above.
+        const SAMPLES: usize = 1024;
+        let step = 2.0 * PI / SAMPLES as f64;
+        let chord_support: Vec<f64> = (0..=n.min(MAX_ROBOTS))
+            .map(|m| {
+                if m == 0 {
+                    return 0.0;
+                }
+                let sum = |theta: f64| -> f64 {
+                    (0..m)
+                        .map(|k| {
+                            let a = theta + 2.0 * PI * k as f64 / m as f64;
+                            body.support(glam::DVec2::from_angle(a))
+                        })
+                        .sum()
+                };
+                let best = (0..SAMPLES / m.max(1) + 1)
+                    .map(|i| sum(i as f64 * step))
+                    .fold(f64::NEG_INFINITY, f64::max);
+                (best + m as f64 * h_max * step).min(m as f64 * h_max)
+            })
+            .collect();
+        let pair_inflation = 2.0 * r;
+        let ring_perimeter = perimeter(object) + 2.0 * PI * rho;
+        let mut margins = Self {
+            robots: inputs.robots,
+            eps_pair,
+            eps_noise,
+            g_touch,
+            hysteresis,
+            band,
+            g_star,
+            delta1,
+            delta2,
+            clearance,
+            clearance_radius,
+            g_clearance_ring,
+            slot_radius,
+            contact_tolerance,
+            approach_tolerance,
+            // A pair further apart than the ring's diameter beyond touching cages nothing.
+            reapproach_gap: 2.0 * slot_radius,
+            separation: 2.0 * contact_tolerance + eps_pair,
+            ramp: clearance.max(0.02),
+            spacing_max: h_max + 2.0 * r + delta1,
+            ring_perimeter,
+            min_robots: usize::MAX,
+            chord_support,
+            pair_inflation,
+        };
+        margins.min_robots = margins.smallest_team();
+        Ok(margins)
+    }
+
+    fn smallest_team(&self) -> usize {
+        (MIN_TEAM..self.chord_support.len())
+            .find(|&m| self.longest_ring(m) >= self.ring_perimeter)
+            .unwrap_or(usize::MAX)
+    }
+
+    /// The longest ring `robots` robots can close at δ1 (m).
+    pub fn longest_ring(&self, robots: usize) -> f64 {
+        let m = robots.min(MAX_ROBOTS);
+        // Beyond the table (a larger team than derived for) each chord gets the widest support.
+        let support = self
+            .chord_support
+            .get(m)
+            .copied()
+            .unwrap_or(m as f64 * (self.spacing_max - self.pair_inflation - self.delta1));
+        support + m as f64 * (self.pair_inflation + self.delta1)
+    }
+
+    /// Writes the derived values into `config` (the thresholds that are lengths).
+    pub fn apply(&self, config: &mut ControllerConfig) {
+        config.delta1 = self.delta1;
+        config.delta2 = self.delta2;
+        config.hysteresis = self.hysteresis;
+        config.approach_radius_margin = self.clearance;
+        config.approach_tolerance = self.approach_tolerance;
+        config.reapproach_gap = self.reapproach_gap;
+        config.contact_tolerance = self.contact_tolerance;
+        config.reform_separation = self.separation;
+        config.reform_ramp = self.ramp;
+        config.target_overlap = Some(self.g_star);
+    }
+
+    /// Refuses a configuration (with overrides) whose band breaks the rules: δ1 + hysteresis
+    /// ≤ −ε_pair, δ2 − hysteresis ≥ G_touch + ε_pair.
+    pub fn check(&self, config: &ControllerConfig) -> Result<(), MarginError> {
+        let top = -self.eps_pair - config.hysteresis;
+        if config.delta1 > top + 1e-12 {
+            return Err(MarginError::Rule {
+                field: "delta1",
+                value: config.delta1,
+                rule: "delta1 + hysteresis must stay below minus the pair error bound eps_pair",
+                limit: top,
+            });
+        }
+        let bottom = self.g_touch + self.eps_pair + config.hysteresis;
+        if config.delta2 < bottom - 1e-12 {
+            return Err(MarginError::Rule {
+                field: "delta2",
+                value: config.delta2,
+                rule: "delta2 - hysteresis must stay above the G of touching robots plus eps_pair, \
+                       or the jamming guard can never fire",
+                limit: bottom,
+            });
+        }
+        Ok(())
+    }
+
+    /// The closed-form feasibility test for a team of `robots` at the band's δ1.
+    pub fn feasibility(&self, robots: usize) -> Feasibility {
+        let reach = self.longest_ring(robots);
+        Feasibility {
+            robots,
+            reach,
+            ring_perimeter: self.ring_perimeter,
+            min_robots: self.min_robots,
+            feasible: robots >= MIN_TEAM && reach >= self.ring_perimeter,
+        }
+    }
+
+    /// With δ1 (for instance an override) in place of the derived one.
+    pub fn with_delta1(mut self, delta1: f64) -> Self {
+        self.spacing_max += delta1 - self.delta1;
+        self.delta1 = delta1;
+        self.min_robots = self.smallest_team();
+        self
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn inputs(n: usize) -> MarginInputs {
+        MarginInputs {
+            robots: n,
+            position_std: 0.003,
+            bound_sigma: 3.0,
+            pose_age_s: 0.025,
+            period_s: 0.005,
+            max_speed: 0.4,
+            k1: 0.12,
+        }
+    }
+
+    #[test]
+    fn the_band_sits_inside_the_rules_for_every_team_size_object_and_footprint() {
+        let objects = [
+            ConvexPolygon::regular(3, 0.3).unwrap(),
+            ConvexPolygon::rectangle(0.5, 0.5).unwrap(),
+            ConvexPolygon::regular(12, 1.5).unwrap(),
+            ConvexPolygon::regular(16, 1.6).unwrap(),
+            ConvexPolygon::rectangle(1.0, 0.12).unwrap(),
+        ];
+        let shapes = [
+            RobotShape::Disc { radius: 0.08 },
+            RobotShape::Polygon(ConvexPolygon::rectangle(0.2, 0.14).unwrap()),
+        ];
+        for object in &objects {
+            for shape in &shapes {
+                for n in 3..=64 {
+                    let m = Margins::derive(object, shape, &inputs(n)).unwrap();
+                    assert!(m.delta1 + m.hysteresis <= -m.eps_pair + 1e-12, "{m:?}");
+                    assert!(m.delta2 - m.hysteresis >= m.g_touch + m.eps_pair - 1e-12);
+                    assert!(m.delta2 > m.g_touch, "δ2 must lie above touching: {m:?}");
+                    assert!(m.delta1 - m.delta2 > 2.0 * m.hysteresis);
+                    assert!(m.slot_radius >= m.clearance_radius);
+                    let mut config = ControllerConfig::default();
+                    m.apply(&mut config);
+                    assert_eq!(config.validate(), Ok(()));
+                    assert_eq!(m.check(&config), Ok(()));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_large_team_keeps_its_slot_ring_near_the_object() {
+        let object = ConvexPolygon::regular(16, 1.6).unwrap();
+        let m = Margins::derive(&object, &RobotShape::Disc { radius: 0.08 }, &inputs(48)).unwrap();
+        assert!(m.slot_radius < 2.5, "slot radius {} m", m.slot_radius);
+        assert!(m.delta2 > m.g_touch);
+    }
+
+    #[test]
+    fn noisier_perception_widens_the_error_bound_the_hysteresis_and_the_band() {
+        let object = ConvexPolygon::regular(6, 0.35).unwrap();
+        let disc = RobotShape::Disc { radius: 0.08 };
+        let quiet = Margins::derive(&object, &disc, &inputs(6)).unwrap();
+        let noisy = Margins::derive(
+            &object,
+            &disc,
+            &MarginInputs {
+                position_std: 0.012,
+                pose_age_s: 0.055,
+                ..inputs(6)
+            },
+        )
+        .unwrap();
+        assert!(noisy.eps_pair > quiet.eps_pair + 0.04, "{noisy:?}");
+        assert!(noisy.hysteresis > quiet.hysteresis);
+        assert!(noisy.band > quiet.band);
+        assert!(noisy.delta1 + noisy.hysteresis <= -noisy.eps_pair + 1e-12);
+    }
+
+    #[test]
+    fn an_override_above_the_error_bound_is_refused_with_its_field() {
+        let object = ConvexPolygon::regular(6, 0.35).unwrap();
+        let m = Margins::derive(&object, &RobotShape::Disc { radius: 0.08 }, &inputs(6)).unwrap();
+        let mut config = ControllerConfig::default();
+        m.apply(&mut config);
+        config.delta1 = -0.001;
+        assert!(matches!(
+            m.check(&config),
+            Err(MarginError::Rule {
+                field: "delta1",
+                ..
+            })
+        ));
+        m.apply(&mut config);
+        config.delta2 = m.g_touch - 0.01;
+        assert!(matches!(
+            m.check(&config),
+            Err(MarginError::Rule {
+                field: "delta2",
+                ..
+            })
+        ));
+    }
+
+    #[test]
+    fn three_discs_cannot_cage_the_square_that_four_can() {
+        let object = ConvexPolygon::rectangle(0.5, 0.5).unwrap();
+        let m = Margins::derive(&object, &RobotShape::Disc { radius: 0.08 }, &inputs(4)).unwrap();
+        assert!(m.feasibility(4).feasible, "{:?}", m.feasibility(4));
+        assert!(!m.feasibility(3).feasible, "{:?}", m.feasibility(3));
+        assert_eq!(m.feasibility(3).min_robots, 4);
+    }
+
+    #[test]
+    fn too_much_noise_for_a_thin_object_is_an_error() {
+        let object = ConvexPolygon::rectangle(1.0, 0.05).unwrap();
+        let err = Margins::derive(
+            &object,
+            &RobotShape::Disc { radius: 0.05 },
+            &MarginInputs {
+                position_std: 0.02,
+                ..inputs(4)
+            },
+        );
+        assert!(matches!(err, Err(MarginError::NoRoom { .. })), "{err:?}");
+    }
+}
