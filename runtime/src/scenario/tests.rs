@@ -173,7 +173,7 @@ fn the_delta_band_is_the_controllers_rule_reported_on_the_scenario_field() {
 
 #[test]
 fn an_override_of_delta1_above_the_pair_error_bound_is_refused_naming_it() {
-    let err = Scenario::from_toml(&with_controller("delta1_m = -0.005"), "t")
+    let err = Scenario::from_toml(&with_controller("delta1_m = -0.015"), "t")
         .unwrap()
         .resolve()
         .unwrap_err();
