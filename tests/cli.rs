@@ -81,11 +81,12 @@ fn two_robots_are_refused() {
 }
 
 #[test]
-fn delta2_not_below_delta1_is_refused() {
+fn a_delta2_override_not_below_the_derived_delta1_is_refused() {
+    // The shipped scenarios set no band: δ1 is derived (about −0.03 m for the default).
     refused(
         "deltas",
-        "delta2_m = -0.15",
-        "delta2_m = -0.01",
+        "[controller]\n",
+        "[controller]\ndelta2_m = -0.01\n",
         "controller.delta2_m",
     );
 }

@@ -3,25 +3,37 @@
 use caging_core::*;
 use glam::DVec2;
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 struct Counting;
 static BYTES: AtomicUsize = AtomicUsize::new(0);
 static CALLS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    // Only the measuring thread counts: libtest's own threads (its "running for over 60
+    // seconds" notice on a loaded machine, say) allocate too.
+    static MEASURING: Cell<bool> = const { Cell::new(false) };
+}
+
+fn count(bytes: usize) {
+    if MEASURING.with(Cell::get) {
+        BYTES.fetch_add(bytes, Ordering::SeqCst);
+        CALLS.fetch_add(1, Ordering::SeqCst);
+    }
+}
+
 // SAFETY: delegates to the system allocator, only counting.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        BYTES.fetch_add(l.size(), Ordering::SeqCst);
-        CALLS.fetch_add(1, Ordering::SeqCst);
+        count(l.size());
         unsafe { System.alloc(l) }
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
         unsafe { System.dealloc(p, l) }
     }
     unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        BYTES.fetch_add(n, Ordering::SeqCst);
-        CALLS.fetch_add(1, Ordering::SeqCst);
+        count(n);
         unsafe { System.realloc(p, l, n) }
     }
 }
@@ -31,7 +43,9 @@ static A: Counting = Counting;
 
 fn measure<F: FnMut()>(mut f: F) -> (usize, usize) {
     let (b0, c0) = (BYTES.load(Ordering::SeqCst), CALLS.load(Ordering::SeqCst));
+    MEASURING.with(|m| m.set(true));
     f();
+    MEASURING.with(|m| m.set(false));
     (
         BYTES.load(Ordering::SeqCst) - b0,
         CALLS.load(Ordering::SeqCst) - c0,
