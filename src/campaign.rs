@@ -634,8 +634,12 @@ fn summary_text(s: &CampaignSummary, out: &Path) -> String {
     let f = &s.generator_fixups;
     let _ = writeln!(
         t,
-        "generator: {} object enlargements, {} objects drawn again, {} start widenings; {} leftover processes or shared-memory files",
-        f.object_enlarged, f.object_redrawn, f.starts_widened, s.leftovers
+        "generator: {} object enlargements (+{} for the margins), {} objects drawn again, {} start widenings; {} leftover processes or shared-memory files",
+        f.object_enlarged,
+        f.object_enlarged_for_margins,
+        f.object_redrawn,
+        f.starts_widened,
+        s.leftovers
     );
     let _ = writeln!(
         t,

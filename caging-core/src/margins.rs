@@ -263,7 +263,10 @@ impl Margins {
         let band = (2.0 * eps_pair + 4.0 * hysteresis)
             .max(0.25 * h_min.min(chord(clearance_radius)))
             .min(room);
-        let g_star = g_clearance_ring.clamp(bottom + 0.5 * band, top - 0.5 * band);
+        // When the band fills the room both ends are the same number, up to rounding: the
+        // upper end never drops below the lower (f64::clamp panics on that).
+        let lowest = bottom + 0.5 * band;
+        let g_star = g_clearance_ring.clamp(lowest, (top - 0.5 * band).max(lowest));
         // δ1 at the top of what the error bound allows: closure is every pair overlapping by
         // more than the error, whatever the team size, so a team that loses robots can still
         // claim it. The band reaches down to b/2 below G*, where the jamming guard starts.

@@ -43,8 +43,9 @@ campaign with the same seed are the same scenarios):
              ellipse of aspect 1-3), 1/3 thin random convex polygon (aspect 3-10); its size is
              the smallest at which n robots fit around it 0.3-1 robot diameters apart, enlarged
              until n robots evenly spaced 5 cm off it cage it (caging-core's exact test, at
-             its start orientation and +-0.05 rad); objects no scale makes cageable are drawn
-             again; mass 4 kg/m^2 (0.5-10 kg)
+             its start orientation and +-0.05 rad), and further (x1.15 at a time) while the
+             derived margins have no room for the perception noise; objects no scale makes
+             cageable are drawn again; mass 4 kg/m^2 (0.5-10 kg)
   perception bearings or pose mode (1/2 each); noise level u uniform in [0, 1]: position
              sigma u*1 cm, orientation sigma u*0.05 rad (pose), bearing sigma u*0.01 rad
              (bearings); dropout probability uniform in [0, 0.2]
@@ -132,6 +133,9 @@ pub struct Fixups {
     pub object_redrawn: u32,
     /// Start radius widenings (×1.2) after `resolve` found bodies overlapping.
     pub starts_widened: u32,
+    /// Scale steps (×1.15) after `resolve` found no room for the derived margins.
+    #[serde(default)]
+    pub object_enlarged_for_margins: u32,
 }
 
 impl Fixups {
@@ -139,6 +143,7 @@ impl Fixups {
         self.object_enlarged += other.object_enlarged;
         self.object_redrawn += other.object_redrawn;
         self.starts_widened += other.starts_widened;
+        self.object_enlarged_for_margins += other.object_enlarged_for_margins;
     }
 }
 
@@ -391,8 +396,35 @@ fn widen_until_resolved(
                 widen(&mut start);
                 params.fixups.starts_widened += 1;
             }
+            // The derived band has no room between the touching value and the pair's
+            // error (a thin object under strong noise): a wider object gives it room.
+            Err(ScenarioError::Margins { .. })
+                if params.fixups.object_enlarged_for_margins < MAX_ENLARGEMENTS =>
+            {
+                enlarge(&mut s.object.shape, 1.15);
+                params.fixups.object_enlarged_for_margins += 1;
+            }
             Err(source) => return Err(GenerateError::Unresolvable { index, source }),
         }
+    }
+}
+
+/// Scales an object's shape about its reference point (rounded as `scaled` writes it).
+fn enlarge(shape: &mut ShapeSpec, factor: f64) {
+    match shape {
+        ShapeSpec::Regular { circumradius_m, .. } => {
+            *circumradius_m = round_to(*circumradius_m * factor, 1e-4);
+        }
+        ShapeSpec::Polygon { vertices } => {
+            for v in vertices {
+                *v = [round_to(v[0] * factor, 1e-4), round_to(v[1] * factor, 1e-4)];
+            }
+        }
+        ShapeSpec::Rectangle { length_m, width_m } => {
+            *length_m = round_to(*length_m * factor, 1e-4);
+            *width_m = round_to(*width_m * factor, 1e-4);
+        }
+        ShapeSpec::Disc { radius_m } => *radius_m = round_to(*radius_m * factor, 1e-4),
     }
 }
 
