@@ -233,14 +233,16 @@ fn a_lockstep_recording_holds_every_tick_and_rebuilds_the_report() {
 fn a_realtime_recording_rebuilds_the_report_from_the_run_folder() {
     let _group = one_group_at_a_time();
     let out = out_dir("rec-realtime");
-    let square = scenario("square-4.toml");
+    // Pentagon-5: four survivors can still cage the object, so the kill is detected and
+    // recovered from (square-4's three survivors would end the run `infeasible` at once).
+    let pentagon = scenario("pentagon-5.toml");
     let output = run_caging(
         &[
             "run",
             "--quiet",
             "--out",
             out.to_str().unwrap(),
-            square.to_str().unwrap(),
+            pentagon.to_str().unwrap(),
             "--kill",
             "robot-1@9",
         ],
