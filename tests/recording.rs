@@ -90,16 +90,16 @@ fn assert_report_rebuilds(out: &Path, recording_arg: &Path) {
     }
 }
 
-/// The reference MCAP reader (Python `mcap`, with `mcap-protobuf-support`) opens the file:
-/// every channel has a schema, and the scene messages decode with theirs
+/// The reference MCAP reader (Python `mcap`, with `mcap-protobuf-support` and `jsonschema`)
+/// opens the file: every channel has a schema, and every message decodes with its channel's
 /// (tests/mcap_reader.py). Without Python or those packages it skips, except under CI.
 fn assert_the_reference_reader_opens(recording: &Path) {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/mcap_reader.py");
     let probe = std::process::Command::new("python3")
-        .args(["-c", "import mcap, mcap_protobuf"])
+        .args(["-c", "import mcap, mcap_protobuf, jsonschema"])
         .output();
     if !probe.as_ref().is_ok_and(|o| o.status.success()) {
-        let why = "python3 with the mcap and mcap-protobuf-support packages is missing";
+        let why = "python3 with the mcap, mcap-protobuf-support and jsonschema packages is missing";
         assert!(
             std::env::var("CI").as_deref() != Ok("true"),
             "{why}; .ci/run installs them"
@@ -121,6 +121,7 @@ fn assert_the_reference_reader_opens(recording: &Path) {
     let summary: serde_json::Value =
         serde_json::from_slice(&output.stdout).expect("the reader's summary is JSON");
     assert!(summary["scene_updates"].as_u64().unwrap() > 0, "{summary}");
+    assert!(summary["world_states"].as_u64().unwrap() > 0, "{summary}");
     assert!(summary["channels"].as_u64().unwrap() >= 8, "{summary}");
 }
 
@@ -150,30 +151,29 @@ fn a_lockstep_recording_holds_every_tick_and_rebuilds_the_report() {
     let recording = Recording::read(&out.join("run.mcap")).expect("run.mcap readable");
     let n = report.agents.len();
 
+    // The caging channels: protobuf, schemas derived from their types (the run's end: JSON).
     let mut topics = vec![
-        "/world_state".to_string(),
-        "/launcher/look".to_string(),
-        "/launcher/end".to_string(),
+        ("/world_state".to_string(), "worldstate.WorldState"),
+        ("/launcher/look".to_string(), "launcherlook.LauncherLook"),
     ];
     for i in 0..n {
-        topics.extend([estimate_topic(i), control_topic(i), status_topic(i)]);
+        topics.extend([
+            (estimate_topic(i), "estimate.Estimate"),
+            (control_topic(i), "control.Control"),
+            (status_topic(i), "agentstatus.AgentStatus"),
+        ]);
     }
-    for topic in &topics {
+    // The Foxglove views: the SDK's own messages.
+    topics.extend([
+        ("/scene".to_string(), "foxglove.SceneUpdate"),
+        ("/tf".to_string(), "foxglove.FrameTransforms"),
+        ("/log".to_string(), "foxglove.Log"),
+    ]);
+    for (topic, schema) in &topics {
         let channel = recording
             .channels
             .get(topic)
             .unwrap_or_else(|| panic!("no messages on {topic}"));
-        assert!(channel.messages > 0, "{topic}");
-        assert!(channel.monotonic, "{topic}: log times go backwards");
-        assert_eq!(channel.message_encoding, "json", "{topic}");
-        assert_eq!(channel.schema_encoding, "jsonschema", "{topic}");
-    }
-    for (topic, schema) in [
-        ("/scene", "foxglove.SceneUpdate"),
-        ("/tf", "foxglove.FrameTransforms"),
-        ("/log", "foxglove.Log"),
-    ] {
-        let channel = &recording.channels[topic];
         assert!(channel.messages > 0, "{topic}");
         assert!(channel.monotonic, "{topic}: log times go backwards");
         assert_eq!(
@@ -182,10 +182,15 @@ fn a_lockstep_recording_holds_every_tick_and_rebuilds_the_report() {
                 channel.schema_encoding.as_str(),
                 channel.message_encoding.as_str()
             ),
-            (schema, "protobuf", "protobuf"),
+            (*schema, "protobuf", "protobuf"),
             "{topic}"
         );
     }
+    let end = &recording.channels["/launcher/end"];
+    assert_eq!(
+        (end.schema_encoding.as_str(), end.message_encoding.as_str()),
+        ("jsonschema", "json")
+    );
     for key in ["run_id", "scenario", "seed", "mode", "start_time_utc"] {
         assert!(recording.metadata.contains_key(key), "no {key} metadata");
     }

@@ -3,14 +3,17 @@
 //! channels can be served live (`caging run --live`), and `caging report` rebuilds the report
 //! from the file.
 //!
+//! The caging channels' types are in [`proto`]: they derive the SDK's `Encode`, so their
+//! protobuf schemas come from the types, and read back with [`wire`].
+//!
 //! Log times are on the wall clock (ns since the Unix epoch): in realtime the wall time of the
 //! message's own stamp, in lockstep the wall time the launcher observed it (the simulated time
 //! is in the messages). Channels:
-//! - `/world_state` (JSON, `caging.WorldState`): ground truth, every tick received;
-//! - `/estimate/robot-<i>`, `/control/robot-<i>`, `/status/robot-<i>` (JSON; a status carries
-//!   the agent's mode, its closure claim and its loop statistics);
-//! - `/launcher/look` (JSON): when the launcher looked, what it injected, which agents ran;
-//! - `/launcher/end` (JSON): how the run ended;
+//! - `/world_state` (protobuf, `worldstate.WorldState`): ground truth, every tick received;
+//! - `/estimate/robot-<i>`, `/control/robot-<i>`, `/status/robot-<i>` (protobuf; a status
+//!   carries the agent's mode, its closure claim and its loop statistics);
+//! - `/launcher/look` (protobuf): when the launcher looked, what it injected, which agents ran;
+//! - `/launcher/end` (JSON, `caging.RunEnd`, once): how the run ended;
 //! - `/scene` (`foxglove.SceneUpdate`, protobuf, 10 Hz of world time): the object and the
 //!   robots (coloured by mode) locked to their frames, each robot's C-obstacle, the closure
 //!   region, the goal;
@@ -24,9 +27,11 @@
 //! id, scenario, seed and mode, its start time (`start_time_utc`, `start_time_unix_ns`).
 
 mod live;
+mod proto;
 mod read;
 mod scene;
 mod schema;
+mod wire;
 mod write;
 
 pub use read::{ChannelStats, Recording};

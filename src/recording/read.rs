@@ -6,7 +6,9 @@ use std::path::Path;
 use anyhow::{Context, bail};
 use serde::de::DeserializeOwned;
 
-use super::schema::{EndMessage, LookMessage};
+use super::proto;
+use super::schema::EndMessage;
+use super::wire::decode;
 use super::{CONTROL_PREFIX, END, ESTIMATE_PREFIX, LOOK, STATUS_PREFIX, WORLD};
 use crate::faults::FaultSpec;
 use crate::observation::{Observation, RunEnd};
@@ -73,25 +75,32 @@ impl Recording {
             stats.messages += 1;
             stats.monotonic &= message.log_time >= stats.last_log_ns;
             stats.last_log_ns = message.log_time;
-            fn parse<T: DeserializeOwned>(data: &[u8], topic: &str) -> anyhow::Result<T> {
-                serde_json::from_slice(data).with_context(|| format!("a bad message on {topic}"))
-            }
             let data = &message.data;
+            let bad_message = || format!("a bad message on {topic}");
             let observation = if topic == WORLD {
-                Observation::World(Box::new(parse(data, topic)?))
+                let w = decode::<proto::WorldState>(data).and_then(TryInto::try_into);
+                Observation::World(Box::new(w.with_context(bad_message)?))
             } else if topic == LOOK {
-                let LookMessage { now_ns, look } = parse(data, topic)?;
+                let look =
+                    decode::<proto::LauncherLook>(data).and_then(proto::LauncherLook::into_look);
+                let (now_ns, look) = look.with_context(bad_message)?;
                 Observation::Look { now_ns, look }
             } else if topic == END {
-                let EndMessage { now_ns, end } = parse(data, topic)?;
+                let EndMessage { now_ns, end } =
+                    serde_json::from_slice(data).with_context(bad_message)?;
                 Observation::End { now_ns, end }
             } else if topic.starts_with(ESTIMATE_PREFIX) {
-                Observation::Estimate(Box::new(parse(data, topic)?))
+                let e = decode::<proto::Estimate>(data).and_then(TryInto::try_into);
+                Observation::Estimate(Box::new(e.with_context(bad_message)?))
             } else if topic.starts_with(CONTROL_PREFIX) {
-                Observation::Control(parse(data, topic)?)
+                Observation::Control(
+                    decode::<proto::Control>(data)
+                        .map(Into::into)
+                        .with_context(bad_message)?,
+                )
             } else if topic.starts_with(STATUS_PREFIX) {
-                // The status message's `mode_name` is for readers of the file; not a field.
-                Observation::Status(parse(data, topic)?)
+                let s = decode::<proto::AgentStatus>(data).and_then(TryInto::try_into);
+                Observation::Status(s.with_context(bad_message)?)
             } else {
                 continue; // the Foxglove views (scene, frames, log): nothing the report needs
             };

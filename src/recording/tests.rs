@@ -4,7 +4,12 @@ use std::path::{Path, PathBuf};
 use caging_runtime::{AgentStatus, Control, Estimate, MAX_ROBOTS, Pose2, Twist2, WorldState};
 use serde_json::Value;
 
-use super::{LOG, Recorder, Recording, RecordingSetup, SCENE, TF};
+use foxglove::prost_types::field_descriptor_proto::{Label, Type};
+use foxglove::prost_types::{DescriptorProto, FileDescriptorSet};
+use prost::Message as _;
+
+use super::schema::EndMessage;
+use super::{END, LOG, Recorder, Recording, RecordingSetup, SCENE, TF, proto};
 use crate::observation::{Look, Observation, RunEnd};
 use crate::report::{Outcome, ProcessEntry, RunMode};
 
@@ -554,8 +559,97 @@ fn schema_violations(schema: &Value, value: &Value) -> Vec<String> {
     out
 }
 
+/// What in protobuf message `bytes` does not fit the innermost message of `scope` (nested
+/// types resolved from the inside out, as protobuf resolves relative names): a field number
+/// the schema lacks, a wire type its type cannot have, an enum value it does not list.
+fn proto_violations(scope: &[&DescriptorProto], mut bytes: &[u8], at: &str, out: &mut Vec<String>) {
+    fn varint(b: &mut &[u8]) -> Option<u64> {
+        let mut value = 0u64;
+        for k in 0..10 {
+            let (&byte, rest) = b.split_first()?;
+            *b = rest;
+            value |= u64::from(byte & 0x7f) << (7 * k);
+            if byte & 0x80 == 0 {
+                return Some(value);
+            }
+        }
+        None
+    }
+    fn take<'a>(b: &mut &'a [u8], n: usize) -> Option<&'a [u8]> {
+        let (head, rest) = (b.get(..n)?, b.get(n..)?);
+        *b = rest;
+        Some(head)
+    }
+    let message = scope.last().unwrap();
+    while !bytes.is_empty() {
+        let Some(key) = varint(&mut bytes) else {
+            return out.push(format!("{at}: a damaged key"));
+        };
+        let (number, wire) = ((key >> 3) as i32, key & 7);
+        let Some(field) = message.field.iter().find(|f| f.number() == number) else {
+            return out.push(format!("{at}: field {number} is not in {}", message.name()));
+        };
+        let at = format!("{at}.{}", field.name());
+        let expected = match field.r#type() {
+            Type::Double | Type::Fixed64 | Type::Sfixed64 => 1,
+            Type::Float | Type::Fixed32 | Type::Sfixed32 => 5,
+            Type::String | Type::Bytes | Type::Message | Type::Group => 2,
+            _ => 0,
+        };
+        let packed = wire == 2 && expected != 2 && field.label() == Label::Repeated;
+        if wire != expected && !packed {
+            return out.push(format!("{at}: wire type {wire}, its type has {expected}"));
+        }
+        let value = match wire {
+            0 => varint(&mut bytes).map(|v| v.to_le_bytes().to_vec()),
+            1 => take(&mut bytes, 8).map(<[u8]>::to_vec),
+            5 => take(&mut bytes, 4).map(<[u8]>::to_vec),
+            _ => varint(&mut bytes).and_then(|n| take(&mut bytes, n as usize).map(<[u8]>::to_vec)),
+        };
+        let Some(value) = value else {
+            return out.push(format!("{at}: truncated"));
+        };
+        let name = field.type_name();
+        match field.r#type() {
+            Type::Message => {
+                let nested = scope
+                    .iter()
+                    .rev()
+                    .find_map(|m| m.nested_type.iter().find(|n| n.name() == name));
+                match nested {
+                    Some(nested) => {
+                        let inner: Vec<&DescriptorProto> =
+                            scope.iter().copied().chain([nested]).collect();
+                        proto_violations(&inner, &value, &at, out);
+                    }
+                    None => out.push(format!("{at}: no message type {name}")),
+                }
+            }
+            Type::Enum if !packed => {
+                let values = scope
+                    .iter()
+                    .rev()
+                    .find_map(|m| m.enum_type.iter().find(|e| e.name() == name));
+                let v = u64::from_le_bytes(value.try_into().unwrap()) as i32;
+                if !values.is_some_and(|e| e.value.iter().any(|x| x.number() == v)) {
+                    out.push(format!("{at}: {v} is not a value of {name}"));
+                }
+            }
+            _ => {}
+        }
+    }
+}
+
+/// The violations of `bytes` against a channel's protobuf schema (its top-level message).
+fn schema_violations_proto(schema: &[u8], bytes: &[u8]) -> Vec<String> {
+    let set = FileDescriptorSet::decode(schema).unwrap();
+    let mut out = Vec::new();
+    proto_violations(&[&set.file[0].message_type[0]], bytes, "", &mut out);
+    out
+}
+
 #[test]
-fn every_recorded_message_validates_against_its_channels_schema() {
+fn every_recorded_message_fits_its_channels_schema() {
     let dir = TempDir::new("schemas");
     record(&dir.file(), 12, &mut Awkward(77));
     let bytes = std::fs::read(dir.file()).unwrap();
@@ -568,47 +662,96 @@ fn every_recorded_message_validates_against_its_channels_schema() {
             .schema
             .as_ref()
             .expect("every channel has a schema");
-        if [SCENE, TF, LOG].contains(&topic.as_str()) {
+        let found = if [SCENE, TF, LOG].contains(&topic.as_str()) {
             assert_eq!(schema.encoding, "protobuf", "{topic}");
             continue; // the SDK's own messages; decoded in the tests above
-        }
-        assert_eq!(schema.encoding, "jsonschema", "{topic}");
-        let schema: Value = serde_json::from_slice(&schema.data).unwrap();
-        let value: Value = serde_json::from_slice(&message.data).unwrap();
-        let found = schema_violations(&schema, &value);
-        assert!(found.is_empty(), "{topic}: {value}\n{}", found.join("\n"));
+        } else if schema.encoding == "protobuf" {
+            assert_eq!(message.channel.message_encoding, "protobuf", "{topic}");
+            schema_violations_proto(&schema.data, &message.data)
+        } else {
+            assert_eq!(schema.encoding, "jsonschema", "{topic}");
+            let schema: Value = serde_json::from_slice(&schema.data).unwrap();
+            let value: Value = serde_json::from_slice(&message.data).unwrap();
+            schema_violations(&schema, &value)
+        };
+        assert!(found.is_empty(), "{topic}:\n{}", found.join("\n"));
         *checked.entry(topic.clone()).or_default() += 1;
     }
-    // Every kind of JSON channel was checked (three robots: three of each per-robot channel).
+    // Every caging channel was checked (three robots: three of each per-robot channel).
     assert_eq!(checked.len(), 3 + 3 * ROBOTS, "{checked:?}");
+    assert_eq!(checked[END], 1);
 }
 
 #[test]
-fn the_world_state_schema_catches_a_message_that_breaks_it() {
-    let schema = serde_json::to_value(schemars::schema_for!(WorldState)).unwrap();
+fn the_protobuf_schema_check_catches_a_message_that_breaks_it() {
+    use foxglove::Encode;
+    let schema = super::wire::proto3_schema::<proto::WorldState>();
     let mut w = WorldState::ZERO;
     w.robot_count = 2;
     w.robots[1].alive = 1;
-    let good = serde_json::to_value(w).unwrap();
-    assert_eq!(schema_violations(&schema, &good), Vec::<String>::new());
-    let robots = &schema["properties"]["robots"];
-    assert_eq!(robots["maxItems"], MAX_ROBOTS);
-
-    let mut too_many = good.clone();
-    too_many["robots"] = Value::Array(vec![good["robots"][0].clone(); MAX_ROBOTS + 1]);
-    let mut wrong_type = good.clone();
-    wrong_type["robots"][1]["alive"] = "yes".into();
-    let mut missing = good.clone();
-    missing.as_object_mut().unwrap().remove("tick");
-    let mut unknown = good;
-    unknown["robots"][0]["colour"] = "red".into();
+    let mut good = Vec::new();
+    proto::WorldState::from(&w).encode(&mut good).unwrap();
+    assert_eq!(
+        schema_violations_proto(&schema.data, &good),
+        Vec::<String>::new()
+    );
+    // Field 40 does not exist; field 1 (tick) sent as a string; a robot (field 8) whose
+    // `alive` (field 3) is a double.
+    let unknown = [good.clone(), vec![0xc0, 0x02, 1]].concat();
+    let wrong_wire = [good.clone(), vec![1 << 3 | 2, 1, b'x']].concat();
+    let robot = [3 << 3 | 1, 0, 0, 0, 0, 0, 0, 0, 0];
+    let nested = [good, vec![8 << 3 | 2, robot.len() as u8], robot.to_vec()].concat();
     for (broken, expected) in [
-        (too_many, "at most 64"),
-        (wrong_type, ".robots[1].alive"),
-        (missing, ".tick: required"),
-        (unknown, ".robots[0].colour: not in the schema"),
+        (unknown, "field 40 is not in WorldState"),
+        (wrong_wire, ".tick: wire type 2"),
+        (nested, ".robots.alive: wire type 1"),
+    ] {
+        let found = schema_violations_proto(&schema.data, &broken).join("\n");
+        assert!(found.contains(expected), "{expected:?} not in:\n{found}");
+    }
+}
+
+#[test]
+fn the_end_schema_catches_a_message_that_breaks_it() {
+    let schema: Value =
+        serde_json::from_slice(&super::schema::schema_of::<EndMessage>("caging.RunEnd").unwrap())
+            .unwrap();
+    let good = serde_json::to_value(EndMessage {
+        now_ns: 5,
+        end: end(1.5),
+    })
+    .unwrap();
+    assert_eq!(schema_violations(&schema, &good), Vec::<String>::new());
+
+    let mut wrong_type = good.clone();
+    wrong_type["end"]["wall_time_s"] = "long".into();
+    let mut missing = good.clone();
+    missing.as_object_mut().unwrap().remove("now_ns");
+    let mut unknown = good.clone();
+    unknown["end"]["processes"][0]["colour"] = "red".into();
+    let mut not_an_outcome = good;
+    not_an_outcome["end"]["outcome"] = "won".into();
+    for (broken, expected) in [
+        (wrong_type, ".end.wall_time_s"),
+        (missing, ".now_ns: required"),
+        (unknown, ".end.processes[0].colour: not in the schema"),
+        (not_an_outcome, ".end.outcome"),
     ] {
         let found = schema_violations(&schema, &broken).join("\n");
         assert!(found.contains(expected), "{expected:?} not in:\n{found}");
     }
+}
+
+#[test]
+fn more_robots_than_a_sample_holds_are_refused_on_reading() {
+    let mut w = proto::WorldState::from(&WorldState::ZERO);
+    w.robots = vec![proto::RobotTruth::default(); MAX_ROBOTS + 1];
+    let error = caging_runtime::WorldState::try_from(w).unwrap_err();
+    assert_eq!(
+        error.to_string(),
+        format!(
+            "robots: {} elements, at most {MAX_ROBOTS} fit",
+            MAX_ROBOTS + 1
+        )
+    );
 }

@@ -9,15 +9,17 @@ use std::sync::Arc;
 use std::time::{SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context as _, bail};
-use caging_runtime::{AgentStatus, Control, Estimate, ResolvedScenario, WorldState};
+use caging_runtime::{AgentStatus, ResolvedScenario, WorldState};
 use foxglove::messages::{FrameTransforms, Log, SceneUpdate, log};
 use foxglove::{Channel, PartialMetadata, RawChannel, Schema};
 use schemars::JsonSchema;
 use serde::Serialize;
 
 use super::live::LiveServer;
+use super::proto;
 use super::scene::{AgentView, SceneGeometry, timestamp};
-use super::schema::{EndMessage, LookMessage, StatusMessage, schema_of};
+use super::schema::{EndMessage, schema_of};
+use super::wire::proto3_schema;
 use super::{
     END, LOG, LOOK, METADATA_NAME, SCENE, TF, WORLD, control_topic, estimate_topic, status_topic,
 };
@@ -76,32 +78,42 @@ impl JsonChannel {
             clock: Monotonic::default(),
         })
     }
-
-    /// One channel per robot, `topic(i)` each.
-    fn per_robot<T: JsonSchema>(
-        ctx: &Arc<foxglove::Context>,
-        robots: usize,
-        topic: fn(usize) -> String,
-        schema_name: &str,
-    ) -> anyhow::Result<Vec<Self>> {
-        (0..robots)
-            .map(|i| Self::new::<T>(ctx, &topic(i), schema_name))
-            .collect()
-    }
 }
 
-/// One of the SDK's typed (protobuf) channels and its last log time.
+/// A typed (protobuf) channel and its last log time.
 struct TypedChannel<T: foxglove::Encode> {
     channel: Channel<T>,
     clock: Monotonic,
 }
 
 impl<T: foxglove::Encode> TypedChannel<T> {
+    /// One of the SDK's own message types, with its schema.
     fn new(ctx: &Arc<foxglove::Context>, topic: &str) -> Self {
         Self {
             channel: ctx.channel_builder(topic).build::<T>(),
             clock: Monotonic::default(),
         }
+    }
+
+    /// One of the recording's types (`Encode` derived), with its schema made standard
+    /// ([`proto3_schema`]).
+    fn derived(ctx: &Arc<foxglove::Context>, topic: &str) -> Self {
+        Self {
+            channel: ctx
+                .channel_builder(topic)
+                .schema(proto3_schema::<T>())
+                .build::<T>(),
+            clock: Monotonic::default(),
+        }
+    }
+
+    /// One channel per robot, `topic(i)` each.
+    fn per_robot(
+        ctx: &Arc<foxglove::Context>,
+        robots: usize,
+        topic: fn(usize) -> String,
+    ) -> Vec<Self> {
+        (0..robots).map(|i| Self::derived(ctx, &topic(i))).collect()
     }
 
     fn log(&mut self, message: &T, log_time: u64) {
@@ -137,11 +149,11 @@ struct Writer {
     mcap: foxglove::McapWriterHandle<std::io::BufWriter<std::fs::File>>,
     live: Option<LiveServer>,
     clock: WallClock,
-    world: JsonChannel,
-    estimates: Vec<JsonChannel>,
-    controls: Vec<JsonChannel>,
-    statuses: Vec<JsonChannel>,
-    look: JsonChannel,
+    world: TypedChannel<proto::WorldState>,
+    estimates: Vec<TypedChannel<proto::Estimate>>,
+    controls: Vec<TypedChannel<proto::Control>>,
+    statuses: Vec<TypedChannel<proto::AgentStatus>>,
+    look: TypedChannel<proto::LauncherLook>,
     end: JsonChannel,
     scene: TypedChannel<SceneUpdate>,
     tf: TypedChannel<FrameTransforms>,
@@ -203,17 +215,11 @@ impl Writer {
 
         let resolved = setup.resolved;
         let n = resolved.robot_count();
-        let world = JsonChannel::new::<WorldState>(&ctx, WORLD, "caging.WorldState")?;
-        let estimates =
-            JsonChannel::per_robot::<Estimate>(&ctx, n, estimate_topic, "caging.Estimate")?;
-        let controls = JsonChannel::per_robot::<Control>(&ctx, n, control_topic, "caging.Control")?;
-        let statuses = JsonChannel::per_robot::<StatusMessage<'static>>(
-            &ctx,
-            n,
-            status_topic,
-            "caging.AgentStatus",
-        )?;
-        let look = JsonChannel::new::<LookMessage>(&ctx, LOOK, "caging.LauncherLook")?;
+        let world = TypedChannel::derived(&ctx, WORLD);
+        let estimates = TypedChannel::per_robot(&ctx, n, estimate_topic);
+        let controls = TypedChannel::per_robot(&ctx, n, control_topic);
+        let statuses = TypedChannel::per_robot(&ctx, n, status_topic);
+        let look = TypedChannel::derived(&ctx, LOOK);
         let end = JsonChannel::new::<EndMessage>(&ctx, END, "caging.RunEnd")?;
         let live = setup
             .live
@@ -287,7 +293,6 @@ impl Writer {
 
     fn observe(&mut self, observation: Observation, observed_ns: u64) -> anyhow::Result<()> {
         let clock = self.clock;
-        let buffer = &mut self.buffer;
         match observation {
             Observation::Look { now_ns, look } => {
                 let t = clock.of(now_ns, observed_ns);
@@ -298,30 +303,32 @@ impl Writer {
                         format!("fault {fault} injected into {target}"),
                     );
                 }
-                Self::json(
-                    &mut self.buffer,
-                    &mut self.look,
-                    t,
-                    &LookMessage { now_ns, look },
-                )
+                self.look.log(&proto::LauncherLook::new(now_ns, &look), t);
+                Ok(())
             }
-            Observation::World(w) => self.world(&w, observed_ns),
-            Observation::Estimate(e) => match self.estimates.get_mut(e.robot_id as usize) {
-                // Samples of a robot outside the run have no channel and are not recorded.
-                Some(channel) => {
+            Observation::World(w) => {
+                self.world(&w, observed_ns);
+                Ok(())
+            }
+            // Samples of a robot outside the run have no channel and are not recorded.
+            Observation::Estimate(e) => {
+                if let Some(channel) = self.estimates.get_mut(e.robot_id as usize) {
                     let t = clock.of(e.publish_stamp_ns, observed_ns);
-                    Self::json(buffer, channel, t, &*e)
+                    channel.log(&proto::Estimate::from(&*e), t);
                 }
-                None => Ok(()),
-            },
-            Observation::Control(c) => match self.controls.get_mut(c.robot_id as usize) {
-                Some(channel) => {
+                Ok(())
+            }
+            Observation::Control(c) => {
+                if let Some(channel) = self.controls.get_mut(c.robot_id as usize) {
                     let t = clock.of(c.publish_stamp_ns, observed_ns);
-                    Self::json(buffer, channel, t, &c)
+                    channel.log(&proto::Control::from(&c), t);
                 }
-                None => Ok(()),
-            },
-            Observation::Status(s) => self.status(&s, observed_ns),
+                Ok(())
+            }
+            Observation::Status(s) => {
+                self.status(&s, observed_ns);
+                Ok(())
+            }
             Observation::End { now_ns, end } => {
                 self.ended = true;
                 let t = clock.of(now_ns, observed_ns);
@@ -347,9 +354,9 @@ impl Writer {
     }
 
     /// A world state; now and then also the bodies' frames and the scene.
-    fn world(&mut self, w: &WorldState, observed_ns: u64) -> anyhow::Result<()> {
+    fn world(&mut self, w: &WorldState, observed_ns: u64) {
         let t = self.clock.of(w.truth_stamp_ns, observed_ns);
-        Self::json(&mut self.buffer, &mut self.world, t, w)?;
+        self.world.log(&proto::WorldState::from(w), t);
         if w.tick.is_multiple_of(self.tf_every) {
             let stamp = timestamp(t);
             self.tf.log(&self.geometry.transforms(w, stamp), t);
@@ -358,16 +365,15 @@ impl Writer {
                     .log(&self.geometry.scene(w, &self.agents, stamp), t);
             }
         }
-        Ok(())
     }
 
-    fn status(&mut self, s: &AgentStatus, observed_ns: u64) -> anyhow::Result<()> {
+    fn status(&mut self, s: &AgentStatus, observed_ns: u64) {
         let i = s.robot_id as usize;
         let Some(channel) = self.statuses.get_mut(i) else {
-            return Ok(());
+            return;
         };
         let t = self.clock.of(s.stamp_ns, observed_ns);
-        Self::json(&mut self.buffer, channel, t, &StatusMessage::new(s))?;
+        channel.log(&proto::AgentStatus::from(s), t);
         let view = AgentView::of(s);
         let before = std::mem::replace(&mut self.agents[i], view);
         if before.mode != view.mode {
@@ -378,7 +384,6 @@ impl Writer {
                 format!("robot-{i}: {} -> {}", name(before), name(view)),
             );
         }
-        Ok(())
     }
 
     fn attach(&mut self, name: &str, media_type: &str, data: &[u8]) -> anyhow::Result<()> {
@@ -413,24 +418,8 @@ impl Writer {
 
 /// `ns` since the Unix epoch as an RFC 3339 UTC time, to the second.
 pub(super) fn rfc3339_utc(ns: u64) -> String {
-    let secs = ns / 1_000_000_000;
-    let (days, rest) = (secs / 86_400, secs % 86_400);
-    // Days to a civil date (H. Hinnant's algorithm, days since 1970-01-01).
-    let z = days as i64 + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let day = doy - (153 * mp + 2) / 5 + 1;
-    let month = if mp < 10 { mp + 3 } else { mp - 9 };
-    let year = yoe + era * 400 + i64::from(month <= 2);
-    format!(
-        "{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}Z",
-        rest / 3600,
-        rest % 3600 / 60,
-        rest % 60
-    )
+    let time = UNIX_EPOCH + std::time::Duration::from_nanos(ns);
+    humantime::format_rfc3339_seconds(time).to_string()
 }
 
 /// One thing to record, handed to the writer thread (boxed: the hand-over queue holds
