@@ -26,9 +26,9 @@ use super::{
 use crate::monitor::monitor_every;
 use crate::observation::{Look, Observation};
 
-/// zstd level 9 rather than 5: the scene and the frames add about 5 % to the default run's
-/// file at level 5; level 9 takes that back (5.5 % smaller), for about twice the compression
-/// time, on the writer thread, off the agents' paths.
+/// zstd level 9 rather than 5: 5.5 % smaller for about twice the compression time when the
+/// caging channels were JSON (not re-measured in protobuf), on the writer thread, off the
+/// agents' paths. The default lockstep run's file: 3.2 MB (BENCHMARKS.md §7).
 const ZSTD_LEVEL: u32 = 9;
 
 /// The scene is drawn this often (Hz of world time); the bodies' frames move `TF_HZ` times a
@@ -164,7 +164,7 @@ struct Writer {
     /// `scene_every`-th (both monitored ticks).
     tf_every: u64,
     scene_every: u64,
-    /// The encoding buffer of the JSON messages, reused.
+    /// The encoding buffer of the JSON message (the run's end), reused.
     buffer: Vec<u8>,
     path: PathBuf,
     ended: bool,
