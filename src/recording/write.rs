@@ -26,10 +26,9 @@ use super::{
 use crate::monitor::monitor_every;
 use crate::observation::{Look, Observation};
 
-/// zstd level 9 rather than 5: 5.5 % smaller for about twice the compression time when the
-/// caging channels were JSON (not re-measured in protobuf), on the writer thread, off the
-/// agents' paths. The default lockstep run's file: 3.2 MB (BENCHMARKS.md §7).
-const ZSTD_LEVEL: u32 = 9;
+/// zstd's default level: on the default lockstep run (BENCHMARKS.md §7) levels 6 and 9 made
+/// the file 1 % smaller for 1.5x and 1.9x the recorder's CPU (side by side, protobuf channels).
+const ZSTD_LEVEL: u32 = 3;
 
 /// The scene is drawn this often (Hz of world time); the bodies' frames move `TF_HZ` times a
 /// second in between, and the bodies' entities are locked to their frames.
