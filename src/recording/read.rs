@@ -13,6 +13,14 @@ use super::{CONTROL_PREFIX, END, ESTIMATE_PREFIX, LOOK, STATUS_PREFIX, WORLD};
 use crate::faults::FaultSpec;
 use crate::observation::{Observation, RunEnd};
 
+/// The channels of the launcher's observations (the others are Foxglove views).
+fn is_caging_channel(topic: &str) -> bool {
+    [WORLD, LOOK, END].contains(&topic)
+        || [ESTIMATE_PREFIX, CONTROL_PREFIX, STATUS_PREFIX]
+            .iter()
+            .any(|prefix| topic.starts_with(prefix))
+}
+
 /// What one channel of a recording holds.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ChannelStats {
@@ -77,6 +85,15 @@ impl Recording {
             stats.last_log_ns = message.log_time;
             let data = &message.data;
             let bad_message = || format!("a bad message on {topic}");
+            let protobuf = message.channel.message_encoding == "protobuf";
+            if !protobuf && topic != END && is_caging_channel(topic) {
+                bail!(
+                    "{}: {topic} is encoded as {:?}; this version reads protobuf (the JSON \
+                     recordings of earlier versions need the version that wrote them)",
+                    path.display(),
+                    message.channel.message_encoding
+                );
+            }
             let observation = if topic == WORLD {
                 let w = decode::<proto::WorldState>(data).and_then(TryInto::try_into);
                 Observation::World(Box::new(w.with_context(bad_message)?))

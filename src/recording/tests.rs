@@ -755,3 +755,35 @@ fn more_robots_than_a_sample_holds_are_refused_on_reading() {
         )
     );
 }
+
+#[test]
+fn a_recording_whose_world_states_are_json_is_refused_by_name() {
+    let dir = TempDir::new("json");
+    let file = std::fs::File::create(dir.file()).unwrap();
+    let mut writer = mcap::Writer::new(std::io::BufWriter::new(file)).unwrap();
+    let schema = writer
+        .add_schema("caging.WorldState", "jsonschema", b"{}")
+        .unwrap();
+    let channel = writer
+        .add_channel(schema, "/world_state", "json", &BTreeMap::new())
+        .unwrap();
+    let header = mcap::records::MessageHeader {
+        channel_id: channel,
+        sequence: 0,
+        log_time: 1,
+        publish_time: 1,
+    };
+    writer
+        .write_to_known_channel(&header, b"{\"tick\":0}")
+        .unwrap();
+    writer.finish().unwrap();
+    drop(writer);
+    let error = Recording::read(&dir.file())
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(
+        error.contains("/world_state is encoded as \"json\"; this version reads protobuf"),
+        "{error}"
+    );
+}
