@@ -7,6 +7,7 @@
 
 pub mod cli;
 
+pub mod object_track;
 pub mod process;
 
 use caging_core::{Command, ControlInput, Controller, Kinematics, Mode, ObjectEstimate, Pose};
@@ -15,6 +16,7 @@ use caging_runtime::{
     ResolvedScenario, Task,
 };
 use glam::DVec2;
+use object_track::{ObjectTrack, Sighting};
 
 #[derive(Debug, thiserror::Error)]
 pub enum AgentError {
@@ -144,10 +146,11 @@ pub struct Agent {
     staleness: Staleness,
     goal: DVec2,
     goal_tolerance: f64,
-    object_omega_max: f64,
     period_ns: u64,
     started_ns: u64,
     last_estimate: Option<Estimate>,
+    /// This robot's sightings of the object: held through dropouts, orientation filtered.
+    object_track: ObjectTrack,
     teammates: [Teammate; MAX_ROBOTS],
     input: ControlInput,
     control_sequence: u64,
@@ -203,10 +206,13 @@ impl Agent {
             },
             goal: resolved.goal(),
             goal_tolerance: resolved.controller_config().goal_tolerance,
-            object_omega_max: s.controller.object_omega_max_rps,
             period_ns: ms(resolved.agent_timing[robot].period_ms),
             started_ns: now_ns,
             last_estimate: None,
+            object_track: ObjectTrack::new(
+                s.perception.bound_sigma,
+                s.controller.object_omega_max_rps,
+            ),
             teammates: [Teammate::default(); MAX_ROBOTS],
             input: ControlInput::default(),
             control_sequence: 0,
@@ -229,6 +235,12 @@ impl Agent {
         self.gaps_noticed
     }
 
+    /// What the last cycle gave the controller (the object estimate with its Δ, the
+    /// teammates and their uncertainties).
+    pub fn last_input(&self) -> &ControlInput {
+        &self.input
+    }
+
     /// Does the agent still hold teammate `k`'s body in the cage as a lost (static) member?
     pub fn holds_lost_body(&self, k: usize) -> bool {
         self.lost.get(k).copied().unwrap_or(false)
@@ -245,6 +257,15 @@ impl Agent {
                 self.teammates[k].last_pose = Pose::new(p.position(), p.theta);
                 self.teammates[k].pose_seen_ns = now_ns;
             }
+        }
+        if estimate.object_valid == 1 {
+            self.object_track.push(Sighting {
+                position: estimate.object_pose.position(),
+                theta: estimate.object_pose.theta,
+                theta_bound: estimate.object_theta_bound,
+                truth_ns: estimate.truth_stamp_ns,
+                received_ns: now_ns,
+            });
         }
         self.last_estimate = Some(*estimate);
     }
@@ -305,12 +326,23 @@ impl Agent {
             self.gaps_noticed += 1;
         }
 
+        if rejected_this_cycle {
+            // What came before a rejected estimate is suspect too.
+            self.object_track.clear();
+        }
         let estimate = self.last_estimate;
-        let fresh = estimate.is_some_and(|e| {
-            now_ns.saturating_sub(e.truth_stamp_ns) <= self.staleness.estimate_ns
-                && e.own_valid == 1
-                && e.object_valid == 1
-        });
+        let pose_bound = self.staleness.heartbeat_ns.max(self.staleness.estimate_ns);
+        // A frame that missed the object leaves the last sighting in use, as a teammate's pose
+        // is kept through its dropouts; its age widens Δ.
+        let object = self
+            .object_track
+            .view(now_ns, self.period_ns)
+            .filter(|v| now_ns.saturating_sub(v.received_ns) <= pose_bound);
+        let fresh = object.is_some()
+            && estimate.is_some_and(|e| {
+                now_ns.saturating_sub(e.truth_stamp_ns) <= self.staleness.estimate_ns
+                    && e.own_valid == 1
+            });
         let inputs_valid = fresh && !rejected_this_cycle && !stalled && self.safe_stop_hold == 0;
         self.safe_stop_hold = self.safe_stop_hold.saturating_sub(1);
 
@@ -321,17 +353,17 @@ impl Agent {
         let mut team_closed = true;
         if let Some(e) = estimate {
             input.own = Pose::new(e.own_pose.position(), e.own_pose.theta);
-            // Δ covers the estimate's error bound plus how far the object can turn before the
-            // next estimate is acted on (paper section 3.3: Δ = ω_max·ΔT).
-            let horizon_s = (now_ns.saturating_sub(e.truth_stamp_ns) + self.period_ns) as f64 / 1e9;
+        }
+        if let Some(view) = object {
+            // Δ covers the filtered orientation's error bound plus how far the object can turn
+            // from the sightings' truth to the end of this cycle's command (paper section 3.3:
+            // Δ = ω_max·ΔT), at the rate bound the track keeps (object_track.rs).
             input.object = ObjectEstimate {
-                position: e.object_pose.position(),
-                theta: e.object_pose.theta,
-                delta: (e.object_theta_bound + self.object_omega_max * horizon_s)
-                    .min(core::f64::consts::PI),
+                position: view.position,
+                theta: view.theta,
+                delta: view.delta.min(core::f64::consts::PI),
             };
-            input.object_at_goal =
-                (e.object_pose.position() - self.goal).length() <= self.goal_tolerance;
+            input.object_at_goal = (view.position - self.goal).length() <= self.goal_tolerance;
         }
         #[allow(clippy::needless_range_loop)] // k indexes four parallel arrays
         for k in 0..self.robot_count {
@@ -340,9 +372,8 @@ impl Agent {
             } else {
                 let t = &self.teammates[k];
                 // A pose never seen, or not seen for longer than a heartbeat, is unusable.
-                let pose_fresh = t.pose_seen_ns != 0
-                    && now_ns.saturating_sub(t.pose_seen_ns)
-                        <= self.staleness.heartbeat_ns.max(self.staleness.estimate_ns);
+                let pose_fresh =
+                    t.pose_seen_ns != 0 && now_ns.saturating_sub(t.pose_seen_ns) <= pose_bound;
                 self.teammate_alive(k, now_ns) && pose_fresh
             };
             if alive {
@@ -396,7 +427,6 @@ impl Agent {
         if any_lost && (recaged || held_ns > LOST_TIMEOUT_NS) {
             self.lost = [false; MAX_ROBOTS];
         }
-        let pose_bound = self.staleness.heartbeat_ns.max(self.staleness.estimate_ns);
         for ((out, &lost), t) in input.lost.iter_mut().zip(&self.lost).zip(&self.teammates) {
             // A body no longer seen (removed from the world) holds nothing.
             *out = lost && now_ns.saturating_sub(t.pose_seen_ns) <= pose_bound;

@@ -193,3 +193,60 @@ fn a_lost_body_is_released_once_the_living_robots_have_re_closed_for_the_hold_ti
     assert!(!rig.agent.holds_lost_body(3), "held past the re-closure");
     assert_eq!(rig.out.status.alive_view[3], 0);
 }
+
+#[test]
+fn an_object_dropout_keeps_the_last_sighting_with_a_growing_interval_until_the_pose_bound() {
+    let resolved = shipped("pentagon-5");
+    let s = &resolved.scenario;
+    let bound_ns = (s.agents.heartbeat_stale_ms.max(s.agents.estimate_stale_ms) * 1e6) as u64;
+    let omega = s.controller.object_omega_max_rps;
+    let mut rig = Rig::new(&resolved, 1.0);
+    rig.run(20);
+    let seen = rig.agent.last_input().object;
+    let last_sighting_ns = rig.now_ns;
+
+    rig.object_seen = false;
+    let mut before = seen.delta;
+    loop {
+        let out = rig.cycle();
+        let unseen_ns = rig.now_ns - last_sighting_ns;
+        if unseen_ns > bound_ns {
+            assert!(is_safe_stop(&out), "acted on a sighting {unseen_ns} ns old");
+            break;
+        }
+        assert!(
+            !is_safe_stop(&out),
+            "stopped after {unseen_ns} ns without the object"
+        );
+        let held = rig.agent.last_input().object;
+        assert_eq!(held.position, seen.position);
+        // The same sightings, a period older: wider by ω·T (the average may pick fewer).
+        let grown = held.delta - before;
+        assert!(
+            grown > 0.0 && grown <= omega * rig.period_ns as f64 / 1e9 + 1e-12,
+            "Δ grew by {grown}"
+        );
+        before = held.delta;
+    }
+    rig.object_seen = true;
+    assert!(!is_safe_stop(&rig.cycle()), "a new sighting resumes");
+}
+
+#[test]
+fn the_interval_holds_the_sightings_bound_plus_the_turn_since_their_truth() {
+    let resolved = shipped("pentagon-5");
+    let omega = resolved.scenario.controller.object_omega_max_rps;
+    let mut rig = Rig::new(&resolved, 1.0);
+    rig.run(1);
+    let one = rig.agent.last_input().object;
+    // One sighting of bound 0.01 rad, 10 ms old, held for one period.
+    let horizon_s = (rig.estimate_age_ns + rig.period_ns) as f64 / 1e9;
+    assert!(
+        (one.delta - (0.01 + omega * horizon_s)).abs() < 1e-12,
+        "{one:?}"
+    );
+    rig.run(40);
+    let many = rig.agent.last_input().object;
+    assert!(many.delta <= one.delta, "{} > {}", many.delta, one.delta);
+    assert!((many.theta - rig.object.theta).abs() < 1e-12);
+}

@@ -36,6 +36,8 @@ pub struct Rig {
     pub claiming: Vec<bool>,
     /// Age of the estimate's truth when it is taken in.
     pub estimate_age_ns: u64,
+    /// The robot's camera sees the object (false: a dropout, `object_valid` = 0).
+    pub object_seen: bool,
     sequence: u64,
 }
 
@@ -72,6 +74,7 @@ impl Rig {
             talking: vec![true; n],
             claiming: vec![false; n],
             estimate_age_ns: 10 * MS,
+            object_seen: true,
             sequence: 0,
         }
     }
@@ -88,6 +91,11 @@ impl Rig {
         e.object_theta_bound = 0.01;
         e.own_valid = 1;
         e.object_valid = 1;
+        if !self.object_seen {
+            // What vision-stub sends for a frame that missed the object.
+            e.object_valid = 0;
+            e.object_theta_bound = core::f64::consts::PI;
+        }
         for (k, pose) in self.poses.iter().enumerate() {
             e.teammates[k] = *pose;
             e.teammate_valid[k] = 1;
