@@ -18,6 +18,10 @@ use crate::report::{ProcessEntry, RunMode};
 use crate::soak::{ChildEnd, LauncherChild, hang_limit, leftovers};
 use generate::{Distribution, Draw, Fixups, TrialParams};
 
+/// World-sim's wait for an agent's answer to a tick before counting it lost (ms), for the
+/// trials: well below the launcher's stall limit, far above any scheduling delay.
+const TRIAL_STEP_DEADLINE_MS: &str = "20000";
+
 /// How long trials still running at Ctrl-C get to stop and write their reports.
 const INTERRUPT_GRACE: Duration = Duration::from_secs(30);
 
@@ -126,8 +130,8 @@ pub struct TrialResult {
     pub reason: String,
     /// `success`, or what the failure counts under: the outcome, or
     /// `goal_reached_not_caged_throughout`, `goal_reached_with_soundness_violations`,
-    /// `timeout_wall_clock` (lockstep's wall-clock guard ended it before its simulated time
-    /// limit), `no_report`, `hung`.
+    /// `stalled` (lockstep's simulated time stood still: a process stopped answering),
+    /// `no_report`, `hung`.
     pub cause: String,
     pub success: bool,
     pub exit_code: Option<i32>,
@@ -139,6 +143,32 @@ pub struct TrialResult {
     pub soundness_violations: Option<u64>,
     pub leftover_shm: Vec<String>,
     pub leftover_processes: Vec<String>,
+}
+
+impl TrialResult {
+    /// Trial `index` as the campaign knows it before reading its report (or without one).
+    fn unread(index: u64, params: TrialParams, outcome: &str, reason: &str, end: ChildEnd) -> Self {
+        let name = trial_name(index);
+        Self {
+            index,
+            scenario: format!("scenarios/{name}.toml"),
+            run_dir: format!("runs/{name}"),
+            params,
+            outcome: outcome.to_string(),
+            reason: reason.to_string(),
+            cause: String::new(),
+            success: false,
+            exit_code: end.exit_code,
+            sim_time_s: None,
+            wall_time_s: end.wall_s,
+            first_closure_s: None,
+            claimed_fraction: None,
+            true_fraction_since_first: None,
+            soundness_violations: None,
+            leftover_shm: Vec::new(),
+            leftover_processes: Vec::new(),
+        }
+    }
 }
 
 /// The trials of one range of a drawn value.
@@ -241,21 +271,10 @@ fn prepare_folder(out: &Path) -> Result<(), String> {
 /// The TOML a trial is written as: the scenario with its `[controller]` table left out, so
 /// every controller key keeps the default (or derived) value of the build that reruns it.
 pub fn scenario_toml(draw: &Draw, index: u64, seed: u64) -> String {
-    let p = &draw.params;
     let mut text = format!(
-        "# caging campaign --seed {seed}, trial {index}: n = {}, {:?} object ({} vertices, aspect \
-         {:.2}), {:?} footprint, {:?}, {:?} perception at noise level {:.2}, dropout {:.3}, {:?} \
-         start.\n# Rerun alone: caging run THIS_FILE --mode lockstep\n",
-        p.robots,
-        p.object,
-        p.object_vertices,
-        p.aspect,
-        p.footprint,
-        p.kinematics,
-        p.perception,
-        p.noise_level,
-        p.dropout_probability,
-        p.start,
+        "# caging campaign --seed {seed}, trial {index}: {}\n# Rerun alone: caging run THIS_FILE \
+         --mode lockstep\n",
+        draw.params
     );
     let mut skipping = false;
     for line in draw.scenario.to_toml().lines() {
@@ -384,6 +403,10 @@ fn start_trial(
             toml_path.into_os_string(),
             "--mode".into(),
             "lockstep".into(),
+            // An agent a loaded machine leaves unscheduled for a second is not lost: the
+            // outcome must not depend on the load (no faults are injected here).
+            "--step-deadline-ms".into(),
+            TRIAL_STEP_DEADLINE_MS.into(),
             "--quiet".into(),
             "--out".into(),
             run_dir.into_os_string(),
@@ -400,29 +423,15 @@ fn finish_trial(out: &Path, r: &Running, end: ChildEnd, keep_recordings: bool) -
     let report: Option<TrialReport> = std::fs::read_to_string(run_dir.join("report.json"))
         .ok()
         .and_then(|t| serde_json::from_str(&t).ok());
-    let mut result = TrialResult {
-        index: r.index,
-        scenario: format!("scenarios/{name}.toml"),
-        run_dir: format!("runs/{name}"),
-        params: r.draw.params.clone(),
-        outcome: if end.hung { "hung" } else { "no_report" }.to_string(),
-        reason: if end.hung {
-            "the launcher outlived its own wall-clock limit and was killed".to_string()
-        } else {
-            "no readable report.json".to_string()
-        },
-        cause: String::new(),
-        success: false,
-        exit_code: end.exit_code,
-        sim_time_s: None,
-        wall_time_s: end.wall_s,
-        first_closure_s: None,
-        claimed_fraction: None,
-        true_fraction_since_first: None,
-        soundness_violations: None,
-        leftover_shm: Vec::new(),
-        leftover_processes: Vec::new(),
+    let (outcome, reason) = if end.hung {
+        (
+            "hung",
+            "the launcher outlived its own wall-clock limit and was killed",
+        )
+    } else {
+        ("no_report", "no readable report.json")
     };
+    let mut result = TrialResult::unread(r.index, r.draw.params.clone(), outcome, reason, end);
     if let Some(report) = report {
         // The launcher's own verdict (exit 0: goal reached with the object caged from first
         // closure on), checked against the fields it rests on.
@@ -461,10 +470,8 @@ fn cause_of(t: &TrialResult) -> String {
         } else {
             "goal_reached_not_caged_throughout".to_string()
         }
-    } else if t.outcome == "timeout" && t.sim_time_s.is_some_and(|s| s < t.params.time_limit_s) {
-        // Ended before its simulated time limit: the launcher's wall-clock guard on lockstep
-        // (a group too slow for this machine's load), not the scenario's time limit.
-        "timeout_wall_clock".to_string()
+    } else if t.outcome == "aborted" && t.reason.starts_with(crate::outcome::STALL_REASON) {
+        "stalled".to_string()
     } else {
         t.outcome.clone()
     }
@@ -473,20 +480,11 @@ fn cause_of(t: &TrialResult) -> String {
 fn print_progress(results: &[TrialResult], total: u64) {
     let Some(r) = results.last() else { return };
     let successes = results.iter().filter(|r| r.success).count();
-    let p = &r.params;
     eprintln!(
-        "campaign {}/{total}: trial {} n={} {:?}-{} {:?} {:?} {:?} u={:.2} drop={:.2} {:?}: {}{} ({:.1} s wall) | {successes}/{} succeeded ({:.0}%)",
+        "campaign {}/{total}: trial {} {}: {}{} ({:.1} s wall) | {successes}/{} succeeded ({:.0}%)",
         results.len(),
         r.index,
-        p.robots,
-        p.object,
-        p.object_vertices,
-        p.footprint,
-        p.kinematics,
-        p.perception,
-        p.noise_level,
-        p.dropout_probability,
-        p.start,
+        r.params,
         r.cause,
         if r.success {
             String::new()
@@ -697,34 +695,34 @@ mod tests {
             robots: robots..=robots,
             time_limit_s: None,
         };
-        TrialResult {
-            index,
-            scenario: String::new(),
-            run_dir: String::new(),
-            params: generate::draw(1, index, &dist).unwrap().params,
-            outcome: cause.to_string(),
-            reason: format!("because {cause}"),
-            cause: cause.to_string(),
-            success: cause == "success",
+        let end = ChildEnd {
             exit_code: Some(0),
-            sim_time_s: None,
-            wall_time_s: 1.0,
-            first_closure_s: None,
-            claimed_fraction: None,
-            true_fraction_since_first: None,
-            soundness_violations: None,
-            leftover_shm: Vec::new(),
-            leftover_processes: Vec::new(),
-        }
+            hung: false,
+            wall_s: 1.0,
+        };
+        let params = generate::draw(1, index, &dist).unwrap().params;
+        let mut t = TrialResult::unread(index, params, cause, &format!("because {cause}"), end);
+        t.cause = cause.to_string();
+        t.success = cause == "success";
+        t
     }
 
     #[test]
-    fn a_timeout_before_the_simulated_time_limit_counts_as_the_wall_clock_guard() {
+    fn a_stalled_lockstep_run_counts_apart_from_other_aborts_and_a_timeout_is_a_timeout() {
         let mut t = trial(0, 3, "timeout");
-        t.sim_time_s = Some(t.params.time_limit_s + 0.01);
-        assert_eq!(cause_of(&t), "timeout");
         t.sim_time_s = Some(0.5 * t.params.time_limit_s);
-        assert_eq!(cause_of(&t), "timeout_wall_clock");
+        assert_eq!(cause_of(&t), "timeout");
+        let mut t = trial(0, 3, "aborted");
+        t.reason = crate::outcome::decide(&crate::outcome::RunFacts {
+            agents_running: 3,
+            lockstep_stalled: Some(crate::outcome::LOCKSTEP_STALL_LIMIT * 2),
+            ..Default::default()
+        })
+        .unwrap()
+        .1;
+        assert_eq!(cause_of(&t), "stalled");
+        t.reason = "robot-2 died unexpectedly (signal: 11)".to_string();
+        assert_eq!(cause_of(&t), "aborted");
         let mut t = trial(1, 3, "goal_reached");
         t.soundness_violations = Some(2);
         assert_eq!(cause_of(&t), "goal_reached_with_soundness_violations");

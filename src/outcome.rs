@@ -2,7 +2,7 @@
 //! (docs/architecture.md, section 7). The loop gathers [`RunFacts`] after every look and stops
 //! at the first [`decide`] that returns an outcome.
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use crate::report::Outcome;
 
@@ -10,8 +10,15 @@ use crate::report::Outcome;
 pub const CLOSURE_LOST_AFTER_S: f64 = 5.0;
 /// How long to watch the agents reach SafeStop after world-sim or vision-stub died.
 pub const SAFE_STOP_WATCH: Duration = Duration::from_millis(1000);
-/// Lockstep is given this many times the scenario's time limit in wall time (plus 30 s).
-pub const LOCKSTEP_WALL_FACTOR: f64 = 4.0;
+/// Lockstep: this much wall time without simulated progress ends the run. Only a lack of
+/// progress counts, never how long the run has taken, so a slow or loaded machine makes a run
+/// slower but does not change how it ends. Well above what one tick can take while its
+/// processes are alive (world-sim counts an agent lost after `--step-deadline-ms`, 1 s by
+/// default).
+pub const LOCKSTEP_STALL_LIMIT: Duration = Duration::from_secs(60);
+/// How the reason of a lockstep run ended by [`LOCKSTEP_STALL_LIMIT`] begins.
+pub const STALL_REASON: &str = "lockstep made no simulated progress";
+
 /// Fewer running agents than this cannot cage the object.
 pub const MIN_AGENTS: usize = 3;
 
@@ -49,8 +56,8 @@ pub struct RunFacts {
     pub elapsed_s: f64,
     /// The scenario's time limit (s).
     pub time_limit_s: f64,
-    /// Lockstep only: wall-clock seconds since the start.
-    pub lockstep_wall_s: Option<f64>,
+    /// Lockstep only: wall time since simulated time last advanced (or since the start).
+    pub lockstep_stalled: Option<Duration>,
     /// Why the running agents cannot cage the object (the closed-form feasibility test), if
     /// they cannot.
     pub infeasible: Option<String>,
@@ -116,17 +123,53 @@ pub fn decide(facts: &RunFacts) -> Option<(Outcome, String)> {
             format!("time limit {} s reached", facts.time_limit_s),
         ));
     }
-    // Lockstep never hangs: a group that stops answering is ended on the wall clock too.
-    let wall_limit = LOCKSTEP_WALL_FACTOR * facts.time_limit_s + 30.0;
-    if facts.lockstep_wall_s.is_some_and(|wall| wall > wall_limit) {
+    // Lockstep never hangs: a group whose simulated time stops advancing is ended.
+    if facts
+        .lockstep_stalled
+        .is_some_and(|stalled| stalled > LOCKSTEP_STALL_LIMIT)
+    {
         return Some((
-            Outcome::Timeout,
+            Outcome::Aborted,
             format!(
-                "lockstep made no progress to the time limit within {wall_limit:.0} s of wall time"
+                "{STALL_REASON} for {} s of wall time at t={:.2}s: a process stopped answering \
+                 its ticks",
+                LOCKSTEP_STALL_LIMIT.as_secs(),
+                facts.elapsed_s
             ),
         ));
     }
     None
+}
+
+/// When lockstep's simulated time last advanced, on the wall clock: the launcher notes the
+/// run time at every turn and the outcome rules read how long it has stood still.
+#[derive(Debug, Clone, Copy)]
+pub struct ProgressGuard {
+    run_s: f64,
+    since: Instant,
+}
+
+impl ProgressGuard {
+    /// No progress yet; the wait for the first tick counts from `now`.
+    pub fn new(now: Instant) -> Self {
+        Self {
+            run_s: 0.0,
+            since: now,
+        }
+    }
+
+    /// The run time (s) at wall time `now`: if it advanced, the stall starts over.
+    pub fn note(&mut self, run_s: f64, now: Instant) {
+        if run_s > self.run_s {
+            self.run_s = run_s;
+            self.since = now;
+        }
+    }
+
+    /// Wall time since the run time last advanced.
+    pub fn stalled(&self, now: Instant) -> Duration {
+        now.saturating_duration_since(self.since)
+    }
 }
 
 #[cfg(test)]
@@ -319,23 +362,52 @@ mod tests {
     }
 
     #[test]
-    fn a_lockstep_run_that_stops_progressing_times_out_on_the_wall_clock() {
+    fn a_lockstep_run_whose_simulated_time_stands_still_for_a_minute_is_aborted_saying_why() {
         let within = RunFacts {
-            lockstep_wall_s: Some(270.0),
+            lockstep_stalled: Some(LOCKSTEP_STALL_LIMIT),
             ..healthy()
         };
         assert_eq!(decide(&within), None);
         let beyond = RunFacts {
-            lockstep_wall_s: Some(270.5),
+            lockstep_stalled: Some(LOCKSTEP_STALL_LIMIT + Duration::from_millis(1)),
             ..healthy()
         };
         assert_eq!(
             decide(&beyond),
             Some((
-                Outcome::Timeout,
-                "lockstep made no progress to the time limit within 270 s of wall time".to_string()
+                Outcome::Aborted,
+                "lockstep made no simulated progress for 60 s of wall time at t=10.00s: a \
+                 process stopped answering its ticks"
+                    .to_string()
             ))
         );
+    }
+
+    #[test]
+    fn a_slow_run_is_never_stalled_however_long_it_takes_while_its_time_advances() {
+        let start = Instant::now();
+        let mut guard = ProgressGuard::new(start);
+        // A tick every 30 s of wall time: an hour for 120 ticks, never a stall.
+        for k in 1..=120u64 {
+            let now = start + Duration::from_secs(30 * k);
+            assert_eq!(guard.stalled(now), Duration::from_secs(30));
+            guard.note(k as f64 * 0.001, now);
+            assert_eq!(guard.stalled(now), Duration::ZERO);
+        }
+        // Time standing still (the same run time noted again) is a stall.
+        let last = start + Duration::from_secs(3600);
+        let later = last + Duration::from_secs(61);
+        guard.note(0.120, later);
+        assert_eq!(guard.stalled(later), Duration::from_secs(61));
+    }
+
+    #[test]
+    fn the_wait_for_the_first_tick_counts_as_no_progress() {
+        let start = Instant::now();
+        let mut guard = ProgressGuard::new(start);
+        let now = start + Duration::from_secs(75);
+        guard.note(0.0, now);
+        assert_eq!(guard.stalled(now), Duration::from_secs(75));
     }
 
     #[test]
@@ -350,7 +422,7 @@ mod tests {
             signalled: true,
             elapsed_s: 100.0,
             time_limit_s: 60.0,
-            lockstep_wall_s: Some(1000.0),
+            lockstep_stalled: Some(Duration::from_secs(1000)),
             ..RunFacts::default()
         };
         let mut order = Vec::new();
@@ -380,7 +452,7 @@ mod tests {
                 facts.elapsed_s = 0.0;
                 continue;
             }
-            facts.lockstep_wall_s = None;
+            facts.lockstep_stalled = None;
         }
         let reasons: Vec<&str> = order.iter().map(|(_, r)| r.as_str()).collect();
         assert_eq!(
@@ -393,7 +465,8 @@ mod tests {
                 "the object was not caged for 5 s after closure was established",
                 "stopped by a signal (Ctrl-C / SIGTERM)",
                 "time limit 60 s reached",
-                "lockstep made no progress to the time limit within 270 s of wall time",
+                "lockstep made no simulated progress for 60 s of wall time at t=0.00s: a process \
+                 stopped answering its ticks",
             ]
         );
     }

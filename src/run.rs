@@ -21,7 +21,7 @@ use crate::faults::{FaultSchedule, FaultSpec, Injection};
 use crate::group::{GroupPlan, agent_stats_path, running_agents, world_sim_stats_path};
 use crate::monitor::{Monitor, monitor_every};
 use crate::observation::{Look, Observation, RunEnd};
-use crate::outcome::{InfraDeath, RunFacts, decide};
+use crate::outcome::{InfraDeath, ProgressGuard, RunFacts, decide};
 use crate::outputs::{print_summary, write_outputs};
 use crate::recording::{Recorder, RecordingSetup};
 use crate::report::{CPU_FILE, CpuTable, Outcome, ProcessCpuRow, ProcessEntry, Report, RunMode};
@@ -195,6 +195,8 @@ struct Live<'a> {
     /// world-sim or vision-stub died (the first of them), and when.
     infra_dead: Option<(String, Instant)>,
     last_progress: Instant,
+    /// Lockstep: when simulated time last advanced.
+    progress: ProgressGuard,
     /// The feasibility test's verdict by number of running agents (None: feasible), worked
     /// out once at the start; the last count it was printed for.
     infeasible: Vec<Option<String>>,
@@ -252,6 +254,7 @@ impl<'a> Live<'a> {
             reaped_by_faults: Vec::new(),
             infra_dead: None,
             last_progress: Instant::now(),
+            progress: ProgressGuard::new(Instant::now()),
             infeasible: (0..=resolved.robot_count())
                 .map(|n| resolved.infeasible_reason(n))
                 .collect(),
@@ -290,6 +293,7 @@ impl<'a> Live<'a> {
                 self.elapsed_s = self.start.elapsed().as_secs_f64();
             }
         }
+        self.progress.note(self.elapsed_s, Instant::now());
         if look {
             self.look()?;
         }
@@ -436,7 +440,9 @@ impl<'a> Live<'a> {
             signalled: shutdown::termination_requested(),
             elapsed_s: self.elapsed_s,
             time_limit_s: self.options.resolved.scenario.time_limit_s,
-            lockstep_wall_s: self.lockstep().then(|| self.start.elapsed().as_secs_f64()),
+            lockstep_stalled: self
+                .lockstep()
+                .then(|| self.progress.stalled(Instant::now())),
         }
     }
 

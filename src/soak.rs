@@ -7,7 +7,6 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
-use crate::outcome::LOCKSTEP_WALL_FACTOR;
 use crate::report::{Outcome, ProcessEntry, Report, RunMode};
 
 #[derive(Debug, clap::Args)]
@@ -100,12 +99,22 @@ pub(crate) fn leftovers(run_id: &str, processes: &[ProcessEntry]) -> (Vec<String
     (shm, alive)
 }
 
-/// The launcher's own wall-clock limit (a lockstep run ends itself by then) plus a margin:
-/// a `caging run` child still running after it is hung.
+/// Lockstep runs this many times slower than real time at the most before the parent gives up
+/// on its `caging run` child (see [`hang_limit`]).
+const LOCKSTEP_BACKSTOP_SLOWDOWN: f64 = 100.0;
+
+/// How long a `caging run` child may take before it counts as hung and is killed: a realtime
+/// run ends by its time limit; a lockstep run ends itself when its simulated time stands still
+/// (`outcome::LOCKSTEP_STALL_LIMIT`) and may otherwise run as slowly as the machine's load
+/// makes it, so its limit is only a backstop against a launcher that itself hangs, at 100
+/// times slower than real time.
 pub(crate) fn hang_limit(time_limit_s: f64, mode: RunMode) -> Duration {
     let own_limit = match mode {
         RunMode::Realtime => time_limit_s,
-        RunMode::Lockstep => LOCKSTEP_WALL_FACTOR * time_limit_s + 30.0,
+        RunMode::Lockstep => {
+            LOCKSTEP_BACKSTOP_SLOWDOWN * time_limit_s
+                + crate::outcome::LOCKSTEP_STALL_LIMIT.as_secs_f64()
+        }
     };
     Duration::from_secs_f64(own_limit + 60.0)
 }

@@ -171,6 +171,26 @@ pub struct TrialParams {
     pub fixups: Fixups,
 }
 
+impl std::fmt::Display for TrialParams {
+    /// One line for the campaign's progress and each trial's TOML header.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "n={} {:?}-{} (aspect {:.2}) {:?} {:?} {:?} u={:.2} drop={:.3} {:?} start",
+            self.robots,
+            self.object,
+            self.object_vertices,
+            self.aspect,
+            self.footprint,
+            self.kinematics,
+            self.perception,
+            self.noise_level,
+            self.dropout_probability,
+            self.start,
+        )
+    }
+}
+
 /// One generated trial.
 #[derive(Debug, Clone)]
 pub struct Draw {
