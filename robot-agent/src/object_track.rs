@@ -10,7 +10,8 @@
 //!   Δ_N = √(Σ b_j²)/N + ω·(t − t̄_N) covers the truth at t; the track takes the N with the
 //!   smallest Δ_N. N is chosen from the bounds and times only, never from the values, so the
 //!   choice adds no bias. With σ = 0.08 rad at 100 Hz and ω = 1 rad/s, Δ drops from
-//!   0.24 rad (one frame) to about 0.13 rad.
+//!   0.24 to about 0.12 rad with fresh sightings, from 0.285 to about 0.165 rad with
+//!   hexagon-6-noisy's 40 ms latency and 5 ms period.
 //! - **Rate.** A least-squares slope of θ over the track estimates |ω| with its standard error;
 //!   [`ObjectTrack::omega_bound`] widens the assumed bound when the rate the sightings surely
 //!   show approaches it (see there).
