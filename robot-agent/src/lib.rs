@@ -241,6 +241,12 @@ impl Agent {
         &self.input
     }
 
+    /// The rate bound (rad/s) Δ is widened with: `controller.object_omega_max_rps`, or twice
+    /// the rate this agent surely sees the object turn at, if larger (object_track.rs).
+    pub fn object_omega_bound(&self) -> f64 {
+        self.object_track.omega_bound()
+    }
+
     /// Does the agent still hold teammate `k`'s body in the cage as a lost (static) member?
     pub fn holds_lost_body(&self, k: usize) -> bool {
         self.lost.get(k).copied().unwrap_or(false)

@@ -250,3 +250,28 @@ fn the_interval_holds_the_sightings_bound_plus_the_turn_since_their_truth() {
     assert!(many.delta <= one.delta, "{} > {}", many.delta, one.delta);
     assert!((many.theta - rig.object.theta).abs() < 1e-12);
 }
+
+#[test]
+fn an_object_seen_turning_at_nine_tenths_of_the_assumed_bound_widens_the_interval() {
+    let resolved = shipped("pentagon-5");
+    let assumed = resolved.scenario.controller.object_omega_max_rps;
+    let mut still = Rig::new(&resolved, 1.0);
+    let mut turning = Rig::new(&resolved, 1.0);
+    for _ in 0..64 {
+        still.cycle();
+        turning.object.theta += 0.9 * assumed * turning.period_ns as f64 / 1e9;
+        turning.cycle();
+    }
+    assert_eq!(still.agent.object_omega_bound(), assumed);
+    // Twice what the sightings surely show: 0.9 less three standard errors (~0.04 rad/s).
+    let widened = turning.agent.object_omega_bound();
+    assert!(
+        widened > 1.6 * assumed && widened <= 1.8 * assumed,
+        "{widened}"
+    );
+    let (d_still, d_turning) = (
+        still.agent.last_input().object.delta,
+        turning.agent.last_input().object.delta,
+    );
+    assert!(d_turning > 1.3 * d_still, "{d_turning} vs {d_still}");
+}
