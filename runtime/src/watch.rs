@@ -12,10 +12,11 @@
 //! plain subscriber on its loop.
 
 use std::cell::{Cell, RefCell};
+use std::os::fd::{AsRawFd, FromRawFd, OwnedFd, RawFd};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::thread::JoinHandle;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use crate::lockstep::agent_participant;
 use crate::namespace::{RunNamespace, Topic};
@@ -209,6 +210,73 @@ fn open_deaths_publisher(
     Ok((node, publisher))
 }
 
+/// Once every agent is watched through its process descriptor, the node list is read this
+/// seldom: only to catch what a descriptor cannot (a node gone while its process lives on, or a
+/// PID reused between the listing and the opening of its descriptor).
+const RELIST_EVERY: Duration = Duration::from_secs(1);
+
+/// A descriptor that becomes readable when the process `pid` exits (`pidfd_open`, Linux 5.3),
+/// or `None` when it cannot be had (too old a kernel, the process gone already).
+fn process_exit_fd(pid: i32) -> Option<OwnedFd> {
+    if pid <= 0 {
+        return None;
+    }
+    // SAFETY: pidfd_open takes a PID and flags and returns a new descriptor or -1; it reads
+    // and writes none of our memory.
+    let fd = unsafe { libc::syscall(libc::SYS_pidfd_open, pid, 0) };
+    // SAFETY: a non-negative return is a fresh descriptor nobody else owns.
+    (fd >= 0).then(|| unsafe { OwnedFd::from_raw_fd(fd as RawFd) })
+}
+
+/// Sleeps up to `timeout`, waking at once when a watched process exits; returns the robots
+/// whose process exited (their descriptors are closed). `fds` holds the pollfd set between
+/// calls so the wait allocates nothing once it has grown.
+fn wait_for_exits(
+    watched: &mut [Option<OwnedFd>],
+    fds: &mut Vec<libc::pollfd>,
+    owners: &mut Vec<usize>,
+    timeout: Duration,
+) -> u64 {
+    fds.clear();
+    owners.clear();
+    for (i, fd) in watched.iter().enumerate() {
+        if let Some(fd) = fd {
+            fds.push(libc::pollfd {
+                fd: fd.as_raw_fd(),
+                events: libc::POLLIN,
+                revents: 0,
+            });
+            owners.push(i);
+        }
+    }
+    let timeout = libc::timespec {
+        tv_sec: timeout.as_secs() as libc::time_t,
+        tv_nsec: timeout.subsec_nanos() as libc::c_long,
+    };
+    // SAFETY: `fds` is a live array of `fds.len()` pollfds whose descriptors we own; ppoll
+    // writes only their `revents`. With no descriptor it is a plain sleep.
+    let ready = unsafe {
+        libc::ppoll(
+            fds.as_mut_ptr(),
+            fds.len() as libc::nfds_t,
+            &timeout,
+            std::ptr::null(),
+        )
+    };
+    if ready <= 0 {
+        // Timed out, or a signal (termination: the caller checks the flag).
+        return 0;
+    }
+    let mut exited = 0u64;
+    for (pollfd, &i) in fds.iter().zip(owners.iter()) {
+        if pollfd.revents != 0 {
+            exited |= 1 << i;
+            watched[i] = None;
+        }
+    }
+    exited
+}
+
 fn scan(
     namespace: &RunNamespace,
     robot_count: usize,
@@ -220,46 +288,109 @@ fn scan(
     let mut scans = 0u64;
     let names: Vec<String> = (0..robot_count).map(agent_participant).collect();
     let mut seen_alive = vec![false; robot_count];
+    // Each agent seen alive is then watched by its process's exit descriptor: a death wakes
+    // the watcher at once, and the node list (file-system work linear in the run's nodes) is
+    // read only while some agent is not watched yet, and every RELIST_EVERY after.
+    let mut watched: Vec<Option<OwnedFd>> = (0..robot_count).map(|_| None).collect();
+    let mut pollfds = Vec::with_capacity(robot_count);
+    let mut owners = Vec::with_capacity(robot_count);
+    let mut last_list: Option<Instant> = None;
     let mut failures = 0u64;
+    let mark_dead = |i: usize, how: &str| {
+        let bit = 1u64 << i;
+        if dead.fetch_or(bit, Ordering::Relaxed) & bit == 0 {
+            tracing::warn!(robot = i, "agent node {} is dead or gone ({how})", names[i]);
+        }
+    };
+    let mut next_scan = Instant::now();
     while !stop.load(Ordering::Relaxed) && !shutdown::termination_requested() {
-        match liveliness::list_nodes(namespace) {
-            Ok(nodes) => {
-                for (i, name) in names.iter().enumerate() {
-                    // A live entry wins over a stale one of the same name.
-                    let entry = nodes
-                        .iter()
-                        .filter(|n| &n.name == name)
-                        .map(|n| n.alive)
-                        .reduce(|a, b| a || b);
-                    let was_seen = seen_alive[i];
-                    if judge(entry, &mut seen_alive[i]) {
-                        let bit = 1u64 << i;
-                        if dead.fetch_or(bit, Ordering::Relaxed) & bit == 0 {
-                            tracing::warn!(robot = i, "agent node {name} is dead or gone");
-                        }
-                    } else if !was_seen && seen_alive[i] {
-                        tracing::debug!(robot = i, "agent node {name} is alive");
-                    }
-                }
+        if Instant::now() >= next_scan {
+            next_scan = Instant::now() + period;
+            let known_dead = dead.load(Ordering::Relaxed);
+            let unwatched =
+                (0..robot_count).any(|i| watched[i].is_none() && known_dead >> i & 1 == 0);
+            if unwatched || last_list.is_none_or(|t| t.elapsed() >= RELIST_EVERY) {
+                last_list = Some(Instant::now());
+                list_once(
+                    namespace,
+                    &names,
+                    &mut seen_alive,
+                    &mut watched,
+                    &mut failures,
+                    &mark_dead,
+                );
             }
-            Err(e) => {
-                failures += 1;
-                if failures.is_power_of_two() {
-                    tracing::warn!("node scan failed ({failures} times so far): {e}");
-                }
+            scans += 1;
+            if let Some(publisher) = publisher {
+                // Every scan, changed or not: an agent that subscribed late learns the mask
+                // within one period. A failed publish is superseded by the next.
+                let notice = StepAck {
+                    lost_mask: dead.load(Ordering::Relaxed),
+                    ..StepAck::new(scans, StepAck::WORLD)
+                };
+                let _ = publisher.publish(&notice);
             }
         }
-        scans += 1;
-        if let Some(publisher) = publisher {
-            // Every scan, changed or not: an agent that subscribed late learns the mask within
-            // one period. A failed publish is superseded by the next.
-            let notice = StepAck {
-                lost_mask: dead.load(Ordering::Relaxed),
-                ..StepAck::new(scans, StepAck::WORLD)
-            };
-            let _ = publisher.publish(&notice);
+        // In slices, so a stop is seen soon whatever the period.
+        let left = next_scan.saturating_duration_since(Instant::now());
+        let exited = wait_for_exits(
+            &mut watched,
+            &mut pollfds,
+            &mut owners,
+            left.min(STOP_SLICE),
+        );
+        for i in (0..robot_count).filter(|i| exited >> i & 1 == 1) {
+            mark_dead(i, "its process exited");
+            // Tell the agents now, not at the next period.
+            next_scan = Instant::now();
         }
-        std::thread::sleep(period);
+    }
+}
+
+/// How long the watcher sleeps at most before it looks at its stop flag.
+const STOP_SLICE: Duration = Duration::from_millis(50);
+
+/// One listing of the run's nodes: judges every agent, and starts watching the process of each
+/// agent seen alive and not watched yet.
+fn list_once(
+    namespace: &RunNamespace,
+    names: &[String],
+    seen_alive: &mut [bool],
+    watched: &mut [Option<OwnedFd>],
+    failures: &mut u64,
+    mark_dead: &dyn Fn(usize, &str),
+) {
+    let nodes = match liveliness::list_nodes(namespace) {
+        Ok(nodes) => nodes,
+        Err(e) => {
+            *failures += 1;
+            if failures.is_power_of_two() {
+                tracing::warn!("node scan failed ({failures} times so far): {e}");
+            }
+            return;
+        }
+    };
+    for (i, name) in names.iter().enumerate() {
+        // A live entry wins over a stale one of the same name.
+        let entry = nodes
+            .iter()
+            .filter(|n| &n.name == name)
+            .map(|n| n.alive)
+            .reduce(|a, b| a || b);
+        let was_seen = seen_alive[i];
+        if judge(entry, &mut seen_alive[i]) {
+            watched[i] = None;
+            mark_dead(i, "node list");
+            continue;
+        }
+        if !was_seen && seen_alive[i] {
+            tracing::debug!(robot = i, "agent node {name} is alive");
+        }
+        if watched[i].is_none()
+            && let Some(live) = nodes.iter().find(|n| &n.name == name && n.alive)
+        {
+            watched[i] = process_exit_fd(live.pid);
+        }
     }
 }
 
