@@ -9,7 +9,7 @@ use anyhow::Context;
 use caging_core::Mode;
 use caging_runtime::clock::monotonic_ns;
 use caging_runtime::liveliness::{self, clean_stale_runs};
-use caging_runtime::lockstep::{self, Follower, Role};
+use caging_runtime::lockstep::{self, Follower, Role, Wake};
 use caging_runtime::ports::Sample;
 use caging_runtime::stats::{AgentStats, ProcessCpu, ThreadCpu, WorldSimStats, read_stats};
 use caging_runtime::{
@@ -26,6 +26,10 @@ use crate::outputs::{print_summary, write_outputs};
 use crate::recording::{Recorder, RecordingSetup};
 use crate::report::{CPU_FILE, CpuTable, Outcome, ProcessCpuRow, ProcessEntry, Report, RunMode};
 use crate::supervisor::Supervisor;
+
+/// The longest the launcher waits for a wake-up before it supervises, checks the outcome rules
+/// and (lockstep) repeats READY anyway.
+const SUPERVISE_EVERY: Duration = Duration::from_millis(20);
 
 pub struct RunOptions {
     pub resolved: ResolvedScenario,
@@ -95,6 +99,8 @@ fn prepare_folder(out: &Path, resolved: &ResolvedScenario) -> Result<(), RunErro
 struct Ports {
     /// Lockstep: the launcher follows world-sim's gates (docs/architecture.md, section 3).
     gate: Option<Follower>,
+    /// Realtime: world-sim notifies this after every monitored tick's WorldState.
+    monitored_tick: Option<Wake>,
     estimates: Vec<Subscriber<Estimate>>,
     controls: Vec<Subscriber<Control>>,
     status: Subscriber<AgentStatus>,
@@ -115,20 +121,17 @@ impl Ports {
         let world = Subscriber::create_recording(&node, namespace, Topic::WorldState, limits)?;
         let status = Subscriber::create_recording(&node, namespace, Topic::Status, limits)?;
         let controls = per_robot(&node, namespace, robots, limits, Topic::Control)?;
-        let gate = if lockstep {
-            Some(Follower::open(
-                &node,
-                namespace,
-                Role::Launcher,
-                rate_hz,
-                limits,
-            )?)
+        let (gate, monitored_tick) = if lockstep {
+            let gate = Follower::open(&node, namespace, Role::Launcher, rate_hz, limits)?;
+            (Some(gate), None)
         } else {
-            None
+            let wake = Wake::create(&node, namespace, lockstep::LAUNCHER_PARTICIPANT)?;
+            (None, Some(wake))
         };
         let estimates = per_robot(&node, namespace, robots, limits, Topic::Estimate)?;
         Ok(Self {
             gate,
+            monitored_tick,
             estimates,
             controls,
             status,
@@ -267,16 +270,24 @@ impl<'a> Live<'a> {
         self.options.resolved.robot_count()
     }
 
-    /// One turn of the loop: look (realtime: every 2 ms; lockstep: when world-sim waits at a
-    /// gate, and only then, since what arrives between gates belongs to a tick still in
-    /// progress), let world-sim go on, handle deaths, and decide.
+    /// One turn of the loop: look (realtime: when world-sim has published a monitored tick;
+    /// lockstep: when world-sim waits at a gate, and only then, since what arrives between
+    /// gates belongs to a tick still in progress), let world-sim go on, handle deaths, and
+    /// decide. Without a wake-up a turn still comes every [`SUPERVISE_EVERY`] (world-sim
+    /// stopped or died: the supervisor and the outcome rules go on); a signal ends the wait.
     fn turn(&mut self) -> anyhow::Result<Option<(Outcome, String)>> {
-        let gate = match &mut self.ports.gate {
-            None => {
-                std::thread::sleep(Duration::from_millis(2));
+        let gate = match (&mut self.ports.gate, &self.ports.monitored_tick) {
+            (Some(follower), _) => follower.poll(SUPERVISE_EVERY)?,
+            (None, Some(wake)) => {
+                // A fault due meanwhile waits for the next monitored tick (10 ms at most while
+                // world-sim runs): faults are taken at turns, as before.
+                wake.wait_until(monotonic_ns() + SUPERVISE_EVERY.as_nanos() as u64)?;
                 None
             }
-            Some(follower) => follower.poll(Duration::from_millis(2))?,
+            (None, None) => {
+                std::thread::sleep(SUPERVISE_EVERY);
+                None
+            }
         };
         let look = !self.lockstep() || gate.is_some();
         match (&self.ports.gate, &gate) {

@@ -51,6 +51,26 @@ pub const STARTUP_DEADLINE: Duration = Duration::from_secs(30);
 /// Default wall-clock time world-sim waits for a due agent's answer before counting it lost.
 pub const DEFAULT_STEP_DEADLINE: Duration = Duration::from_millis(1000);
 
+/// vision-stub's wake-up. world-sim notifies it after each WorldState it publishes, in both
+/// modes: in realtime vision-stub's loop runs on it, so a frame goes out as soon as its truth is
+/// there instead of on a grid of its own.
+pub const VISION_PARTICIPANT: &str = "vision";
+
+/// The launcher's wake-up. world-sim notifies it at each gate (lockstep) and, in realtime,
+/// after publishing every [`launcher_wake_every`]-th WorldState: the launcher waits on it
+/// instead of polling.
+pub const LAUNCHER_PARTICIPANT: &str = "launcher";
+
+/// Rate (Hz of world time) at which world-sim wakes the launcher in realtime: the launcher's
+/// monitor rate (docs/architecture.md, section 7: the truth monitor checks every
+/// `world.rate_hz`/100-th tick).
+pub const LAUNCHER_WAKE_HZ: f64 = 100.0;
+
+/// In realtime world-sim wakes the launcher after every this many ticks.
+pub fn launcher_wake_every(rate_hz: f64) -> u64 {
+    ((rate_hz / LAUNCHER_WAKE_HZ).round() as u64).max(1)
+}
+
 /// The wake-up vision-stub notifies (realtime) once it has published robot `i`'s estimate:
 /// an agent triggered by its estimate waits on it.
 pub fn estimate_participant(i: usize) -> String {
@@ -292,6 +312,13 @@ mod tests {
         assert_eq!(period_ticks(2.5, 1000.0), None);
         assert_eq!(period_ticks(0.5, 1000.0), None);
         assert!(is_due(0, 5) && is_due(10, 5) && !is_due(7, 5));
+    }
+
+    #[test]
+    fn the_launcher_is_woken_at_the_monitor_rate_and_never_less_than_every_tick() {
+        assert_eq!(launcher_wake_every(1000.0), 10);
+        assert_eq!(launcher_wake_every(500.0), 5);
+        assert_eq!(launcher_wake_every(60.0), 1);
     }
 
     #[test]

@@ -1,12 +1,13 @@
 //! The vision-stub process: WorldState in, one Estimate per robot out. Its one loop body is
-//! [`VisionTask::process`]; the realtime driver runs it at the world's period (so every tick
-//! reaches the delay line), the lockstep driver once per world tick.
+//! [`VisionTask::process`]; the realtime driver runs it whenever world-sim says a WorldState is
+//! out (so every tick reaches the delay line, and a frame leaves as soon as it is due), the
+//! lockstep driver once per world tick.
 
 use std::time::Duration;
 
 use anyhow::Context;
 use caging_runtime::driver::{Driver, LoopConfig};
-use caging_runtime::lockstep::{self, Follower, Role, Trigger, Waker};
+use caging_runtime::lockstep::{self, Follower, Role, Trigger, Wake, Waker};
 use caging_runtime::scenario::AgentTrigger;
 use caging_runtime::watch::NoPeers;
 use caging_runtime::{
@@ -200,9 +201,20 @@ pub fn run(
     } else {
         None
     };
-    let driver = match &mut follower {
-        Some(follower) => Driver::Follow(follower),
-        None => Driver::Realtime,
+    // Realtime: woken by world-sim after each WorldState, so a due frame goes out as soon as
+    // its truth is there, not on a 1 ms grid of our own (which added up to a tick).
+    let world_published = if lockstep {
+        None
+    } else {
+        Some(
+            Wake::create(&node, namespace, lockstep::VISION_PARTICIPANT)
+                .context("opening vision-stub's wake-up")?,
+        )
+    };
+    let driver = match (&mut follower, &world_published) {
+        (Some(follower), _) => Driver::Follow(follower),
+        (None, Some(wake)) => Driver::Triggered(wake),
+        (None, None) => Driver::Realtime,
     };
     let ports = VisionPorts {
         world: Subscriber::create(&node, namespace, Topic::WorldState, limits)
@@ -231,9 +243,16 @@ pub fn run(
 
     let period = Duration::from_secs_f64(1.0 / rate_hz);
     // A cycle drains the ticks that arrived and, every few ticks, publishes one frame: half a
-    // period of compute is plenty. Waking up late is harmless until the WorldState buffer
-    // (4 samples) would overflow, so up to 3 periods of lateness are tolerated (realtime).
-    let mut rt = RtConfig::new(period, period / 2);
+    // world period of compute is plenty. Realtime, the cycle runs when world-sim's wake-up
+    // comes; the deadline (two world periods) only matters if one is lost or world-sim stops,
+    // and is longer than a tick so it does not race the next wake-up. Waking up late is
+    // harmless until the WorldState buffer (4 samples) would overflow, so up to 3 world
+    // periods of lateness are tolerated.
+    let mut rt = if lockstep {
+        RtConfig::new(period, period / 2)
+    } else {
+        RtConfig::new(period * 2, period / 2)
+    };
     if !lockstep {
         rt.wake_slack = Some(period * 3);
     }

@@ -11,7 +11,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use caging_runtime::driver::{Driver, LoopConfig};
-use caging_runtime::lockstep::Leader;
+use caging_runtime::lockstep::{self, Leader, Waker};
 use caging_runtime::rt_loop::LoopSummary;
 use caging_runtime::samples::{Control, WorldState};
 use caging_runtime::stats::{ProcessCpu, WorldSimStats, write_stats};
@@ -119,6 +119,38 @@ pub struct WorldPorts {
     pub controls: Vec<Subscriber<Control>>,
     pub publish_errors: u64,
     pub receive_errors: u64,
+    /// Realtime: who is woken once a WorldState is out (lockstep: the leader wakes them).
+    pub wakes: Option<RealtimeWakes>,
+}
+
+/// Realtime: vision-stub is woken after every WorldState, the launcher after every
+/// `launcher_every`-th, so neither polls (docs/architecture.md, section 3.2).
+pub struct RealtimeWakes {
+    pub vision: Waker,
+    pub launcher: Waker,
+    pub launcher_every: u64,
+    /// Notifications that failed (the waiter then runs at its own deadline).
+    pub errors: u64,
+}
+
+impl RealtimeWakes {
+    pub fn open(node: &IpcNode, namespace: &RunNamespace, rate_hz: f64) -> Result<Self, OpenError> {
+        Ok(Self {
+            vision: Waker::open(node, namespace, lockstep::VISION_PARTICIPANT)?,
+            launcher: Waker::open(node, namespace, lockstep::LAUNCHER_PARTICIPANT)?,
+            launcher_every: lockstep::launcher_wake_every(rate_hz),
+            errors: 0,
+        })
+    }
+
+    fn published(&mut self, tick: u64) {
+        if !self.vision.wake() {
+            self.errors += 1;
+        }
+        if tick.is_multiple_of(self.launcher_every) && !self.launcher.wake() {
+            self.errors += 1;
+        }
+    }
 }
 
 impl WorldPorts {
@@ -135,6 +167,7 @@ impl WorldPorts {
                 .collect::<Result<Vec<_>, _>>()?,
             publish_errors: 0,
             receive_errors: 0,
+            wakes: None,
         })
     }
 }
@@ -157,6 +190,8 @@ impl TaskPorts<WorldTask> for WorldPorts {
         state.truth_stamp_ns = cx.stamp_ns();
         if self.world_state.publish(state).is_err() {
             self.publish_errors += 1;
+        } else if let Some(wakes) = &mut self.wakes {
+            wakes.published(state.tick);
         }
         Ok(())
     }
@@ -195,6 +230,9 @@ fn gather_stats(
         receive_errors: ports.receive_errors,
         cpu: None,
     };
+    if let Some(wakes) = ports.wakes.as_ref().filter(|w| w.errors > 0) {
+        tracing::warn!("{} wake-up notification(s) failed", wakes.errors);
+    }
     for (i, s) in ports.controls.iter().enumerate() {
         if let Some(r) = s.last_rejection() {
             tracing::warn!(
@@ -230,7 +268,13 @@ pub fn run(
     let n = world.robot_count();
     let rate_hz = resolved.scenario.world.rate_hz;
     let node = create_node(namespace, NODE_NAME).context("creating the world-sim node")?;
-    let ports = WorldPorts::open(&node, namespace, n).context("opening the world-sim ports")?;
+    let mut ports = WorldPorts::open(&node, namespace, n).context("opening the world-sim ports")?;
+    if options.lockstep.is_none() {
+        ports.wakes = Some(
+            RealtimeWakes::open(&node, namespace, rate_hz)
+                .context("opening vision-stub's and the launcher's wake-ups")?,
+        );
+    }
     // The host's one dead-node watcher: it also tells every agent (realtime) who died.
     let scanner = DeadNodeScanner::spawn_publishing(
         namespace.clone(),

@@ -102,7 +102,7 @@ impl Follower {
                 TriggerPort::Input,
                 Stage::Vision,
                 StepAck::VISION,
-                "vision".to_string(),
+                super::VISION_PARTICIPANT.to_string(),
                 agent_period_ticks
                     .iter()
                     .enumerate()
@@ -129,7 +129,7 @@ impl Follower {
                 },
                 Stage::Launcher,
                 StepAck::LAUNCHER,
-                "launcher".to_string(),
+                super::LAUNCHER_PARTICIPANT.to_string(),
                 Vec::new(),
             ),
         };
