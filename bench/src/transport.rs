@@ -7,9 +7,11 @@
 //! two clocks are the same clock. Waiting for the pong before the next ping keeps queues empty,
 //! so what is measured is the transport and the wake-up, not backlog.
 //!
-//! Fairness: the producer's data starts in its own memory for every transport; iceoryx2
-//! copies it once into the loaned shared-memory chunk (as `Publisher::publish` does) and the
-//! receiver reads it in place; sockets copy it into the kernel and out again.
+//! Fairness: at the sample sizes (WorldState, Control) both iceoryx2 variants write the ping in
+//! place into the loaned shared-memory chunk (zero it, set the fields: ours through
+//! `Publisher::publish_with`, raw through the same steps by hand) and the receiver reads it in
+//! place. For the byte sweep the producer's data starts in its own memory for every transport:
+//! iceoryx2 copies it once into the loan, sockets copy it into the kernel and out again.
 
 use std::io::{BufRead, BufReader, ErrorKind, Read, Write};
 use std::net::UdpSocket;
@@ -21,7 +23,8 @@ use anyhow::{Context, bail};
 use caging_runtime::clock::monotonic_ns;
 use caging_runtime::liveliness::remove_run;
 use caging_runtime::{
-    Control, IpcNode, Limits, Publisher, RunNamespace, Subscriber, Topic, WorldState, create_node,
+    Control, IpcNode, Limits, Publisher, RunNamespace, Subscriber, Topic, WorldState, ZeroValid,
+    create_node,
 };
 use hdrhistogram::Histogram;
 use iceoryx2::port::listener::Listener;
@@ -274,20 +277,41 @@ fn iox_receive<T>(
     }
 }
 
-fn world_state_ping(seq: u64, stamp: u64) -> WorldState {
-    let mut w = WorldState::ZERO;
+/// The ping's fields, written into an already zeroed sample.
+fn fill_world_state_ping(w: &mut WorldState, seq: u64, stamp: u64) {
     w.tick = seq;
     w.truth_stamp_ns = stamp;
     // Three robots so the sample passes validation like a real one.
     w.robot_count = 3;
-    w
+}
+
+fn fill_control_msg(c: &mut Control, seq: u64, stamp: u64) {
+    c.sequence = seq;
+    c.publish_stamp_ns = stamp;
 }
 
 fn control_msg(seq: u64, stamp: u64) -> Control {
     let mut c = Control::ZERO;
-    c.sequence = seq;
-    c.publish_stamp_ns = stamp;
+    fill_control_msg(&mut c, seq, stamp);
     c
+}
+
+/// Raw iceoryx2's in-place publish, the same steps as `Publisher::publish_with`: loan, zero,
+/// write the fields, send.
+fn write_in_place<T: ZeroValid>(
+    publisher: &IoxPublisher<ipc::Service, T, ()>,
+    fill: impl FnOnce(&mut T),
+) -> anyhow::Result<()> {
+    let mut sample = publisher.loan_uninit()?;
+    // SAFETY: the loaned payload is valid for one T and ours until send; zero bytes are a
+    // valid T (ZeroValid).
+    let mut sample = unsafe {
+        sample.payload_mut().as_mut_ptr().write_bytes(0, 1);
+        sample.assume_init()
+    };
+    fill(sample.payload_mut());
+    sample.send()?;
+    Ok(())
 }
 
 /// The typed ports of this runtime, as the processes use them. Pings are a WorldState (on
@@ -361,9 +385,11 @@ impl OursEnd {
 
 impl Pinger for OursEnd {
     fn ping(&mut self, seq: u64, stamp_ns: u64) -> anyhow::Result<()> {
+        // In place: the fields are written into the loan (`publish_with`), as raw iceoryx2's
+        // ping writes them (`write_in_place`).
         match self.ping_pub.as_ref().expect("bench side") {
-            OursPing::World(p) => p.publish(&world_state_ping(seq, stamp_ns))?,
-            OursPing::Control(p) => p.publish(&control_msg(seq, stamp_ns))?,
+            OursPing::World(p) => p.publish_with(|w| fill_world_state_ping(w, seq, stamp_ns))?,
+            OursPing::Control(p) => p.publish_with(|c| fill_control_msg(c, seq, stamp_ns))?,
         }
         if let Some(w) = &self.wake {
             w.notify()?;
@@ -557,14 +583,10 @@ impl Pinger for RawEnd {
     fn ping(&mut self, seq: u64, stamp_ns: u64) -> anyhow::Result<()> {
         match self.ping_pub.as_mut().expect("bench side") {
             RawPingPub::World(p) => {
-                p.loan_uninit()?
-                    .write_payload(world_state_ping(seq, stamp_ns))
-                    .send()?;
+                write_in_place(p, |w| fill_world_state_ping(w, seq, stamp_ns))?;
             }
             RawPingPub::Control(p) => {
-                p.loan_uninit()?
-                    .write_payload(control_msg(seq, stamp_ns))
-                    .send()?;
+                write_in_place(p, |c| fill_control_msg(c, seq, stamp_ns))?;
             }
             RawPingPub::Bytes(p, data) => {
                 write_header(data, seq, stamp_ns);

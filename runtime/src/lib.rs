@@ -25,7 +25,7 @@ pub use driver::{Driver, Exit, LoopConfig, RunEnd};
 pub use namespace::{RunNamespace, Stage, Topic};
 pub use ports::{
     IpcNode, NodeCreateError, OpenError, PublishError, Publisher, ReceiveError, Subscriber,
-    create_node,
+    ZeroValid, create_node,
 };
 pub use rt_loop::{OverrunAction, OverrunPolicy, RtConfig, RtLoop};
 pub use samples::*;

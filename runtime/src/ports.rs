@@ -178,6 +178,26 @@ fn qos(topic: Topic) -> Qos {
 
 /// A sample type that travels on a topic.
 pub trait Sample: ZeroCopySend + Validate + Copy + Debug + 'static {}
+
+/// A sample type for which all-zero bytes are a valid value, so a loan can be zeroed and then
+/// handed out as `&mut T` to be filled in place ([`Publisher::publish_with`]).
+///
+/// # Safety
+/// Implement only for `#[repr(C)]` types made of integers, floats, `u8` flags and arrays of
+/// them (no `bool`, no enum, no reference or pointer): every bit pattern, zero included, is a
+/// valid value of such a type.
+pub unsafe trait ZeroValid: Sample {}
+// SAFETY: each is #[repr(C)] of integers, floats, u8 flags and arrays of those
+// (runtime/src/samples.rs; docs/architecture.md, section 2).
+unsafe impl ZeroValid for WorldState {}
+// SAFETY: as above.
+unsafe impl ZeroValid for Estimate {}
+// SAFETY: as above.
+unsafe impl ZeroValid for Control {}
+// SAFETY: as above.
+unsafe impl ZeroValid for AgentStatus {}
+// SAFETY: as above.
+unsafe impl ZeroValid for StepAck {}
 impl Sample for WorldState {}
 impl Sample for Estimate {}
 impl Sample for Control {}
@@ -275,6 +295,30 @@ impl<T: Sample> Publisher<T> {
     /// The topic this publisher sends on.
     pub fn topic(&self) -> Topic {
         self.topic
+    }
+}
+
+impl<T: ZeroValid> Publisher<T> {
+    /// Publishes in place: loans a sample, zeroes it, lets `fill` write the fields where they
+    /// lie in shared memory, and sends it. Nothing is built elsewhere and copied in, as
+    /// [`Publisher::publish`] copies its value; fields `fill` leaves alone are 0.
+    pub fn publish_with(&self, fill: impl FnOnce(&mut T)) -> Result<(), PublishError> {
+        let topic = self.topic;
+        let mut sample = self
+            .inner
+            .loan_uninit()
+            .map_err(|source| PublishError::Loan { topic, source })?;
+        // SAFETY: the pointer is to the loaned payload, valid for one T and ours alone until
+        // send; zero bytes are a valid T (ZeroValid), so the payload is initialised after it.
+        let mut sample = unsafe {
+            sample.payload_mut().as_mut_ptr().write_bytes(0, 1);
+            sample.assume_init()
+        };
+        fill(sample.payload_mut());
+        sample
+            .send()
+            .map_err(|source| PublishError::Send { topic, source })?;
+        Ok(())
     }
 }
 
