@@ -31,6 +31,9 @@ use crate::supervisor::Supervisor;
 /// and (lockstep) repeats READY anyway.
 const SUPERVISE_EVERY: Duration = Duration::from_millis(20);
 
+/// Lockstep: how long the launcher waits for a gate before it turns anyway.
+const LOCKSTEP_POLL: Duration = Duration::from_millis(2);
+
 pub struct RunOptions {
     pub resolved: ResolvedScenario,
     pub out: PathBuf,
@@ -277,7 +280,8 @@ impl<'a> Live<'a> {
     /// stopped or died: the supervisor and the outcome rules go on); a signal ends the wait.
     fn turn(&mut self) -> anyhow::Result<Option<(Outcome, String)>> {
         let gate = match (&mut self.ports.gate, &self.ports.monitored_tick) {
-            (Some(follower), _) => follower.poll(SUPERVISE_EVERY)?,
+            // Lockstep keeps its short slice: the gate's answer paces the whole group.
+            (Some(follower), _) => follower.poll(LOCKSTEP_POLL)?,
             (None, Some(wake)) => {
                 // A fault due meanwhile waits for the next monitored tick (10 ms at most while
                 // world-sim runs): faults are taken at turns, as before.
