@@ -422,6 +422,12 @@ impl Monitor {
                 closure.violation_times_s.push(t);
             }
         }
+        if team_claims && se2_caged == Some(false) {
+            closure.se2_escapes_while_claimed += 1;
+            if closure.se2_escape_times_s.len() < FIRST_TIMES_KEPT {
+                closure.se2_escape_times_s.push(t);
+            }
+        }
         // With `dead_robot = "remove"` a killed robot's body leaves the cage: the object may
         // be uncaged until the survivors re-close (the report says how far it moved).
         let excused = self.remove_dead

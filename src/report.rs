@@ -88,6 +88,15 @@ pub struct ClosureStats {
     /// The SE(2) check's orientation resolution.
     #[serde(default)]
     pub se2_resolution: Se2Resolution,
+    /// SE(2)-checked ticks on which the team claimed closure but the check did not certify a
+    /// cage under rotation: the object could have turned and slid out of the claimed cage (the
+    /// full-rotation mode's goal is 0). The check is sound, not complete: a tick counted here
+    /// may still be a cage narrower than the check's resolution.
+    #[serde(default)]
+    pub se2_escapes_while_claimed: u64,
+    /// Sim times (s) of the first few of them.
+    #[serde(default)]
+    pub se2_escape_times_s: Vec<f64>,
 }
 
 /// Resolution of the SE(2) truth check: K orientation slices of width w, each C-obstacle

@@ -1,8 +1,10 @@
 //! The truth monitor's cost per check: the SE(2) certificate (orientation slices, built as
 //! the search reaches them) beside the translation-only check, for n = 8 and n = 32 disc
 //! robots around the object, in the two cases that bound it: a cage that blocks rotation
-//! (few slices built) and a cage the object spins in (every slice built).
-use caging_core::se2::{DEFAULT_SLICES, object_caged_se2_footprints};
+//! (few slices built) and a cage the object spins in (every slice built). `se2` is the check
+//! the monitor runs (the tube certificate, then the slices); `se2_slices` the slice search
+//! alone, as for a cage the tube cannot certify.
+use caging_core::se2::{DEFAULT_SLICES, object_caged_se2_footprints, sliced_se2_footprints};
 use caging_core::truth::{footprint, object_caged_footprints};
 use caging_core::{ConvexPolygon, Pose, RobotShape};
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
@@ -47,9 +49,11 @@ fn bench(c: &mut Criterion) {
         for (name, object, bodies) in cases {
             let verdict = object_caged_se2_footprints(object, pose, &bodies, DEFAULT_SLICES);
             assert!(verdict.caged, "{name} n={n}: the bench case must be a cage");
+            let sliced = sliced_se2_footprints(object, pose, &bodies, DEFAULT_SLICES);
+            assert!(sliced.caged, "{name} n={n}: the slices must certify it too");
             println!(
-                "{name} n={n}: {} of {DEFAULT_SLICES} slices built",
-                verdict.slices_built
+                "{name} n={n}: {} of {DEFAULT_SLICES} slices built ({} by the slices alone)",
+                verdict.slices_built, sliced.slices_built
             );
             let mut g = c.benchmark_group(format!("truth_check_{name}"));
             g.bench_with_input(BenchmarkId::new("translation", n), &bodies, |b, f| {
@@ -58,6 +62,16 @@ fn bench(c: &mut Criterion) {
             g.bench_with_input(BenchmarkId::new("se2", n), &bodies, |b, f| {
                 b.iter(|| {
                     black_box(object_caged_se2_footprints(
+                        object,
+                        pose,
+                        black_box(f),
+                        DEFAULT_SLICES,
+                    ))
+                })
+            });
+            g.bench_with_input(BenchmarkId::new("se2_slices", n), &bodies, |b, f| {
+                b.iter(|| {
+                    black_box(sliced_se2_footprints(
                         object,
                         pose,
                         black_box(f),

@@ -134,3 +134,36 @@ pub fn team_closure(
             .closed
         })
 }
+
+/// Which orientations the agents' closure test covers (`controller.closure`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ClosureMode {
+    /// The paper's J_i: Δ = the estimate's bound plus ω_max·ΔT. Sound while the object turns
+    /// slower than ω_max; says nothing about turning further.
+    #[default]
+    Bounded,
+    /// Δ = π: every pair's C-obstacles overlap at every orientation, so the cage holds under
+    /// any rotation (docs/architecture.md section 4.10). Needs a denser ring: a pair of disc
+    /// robots must be within the object's least width + 2r + δ1.
+    FullRotation,
+}
+
+impl ClosureMode {
+    /// The half-width of the orientation interval the agents test: `bounded` in the bounded
+    /// mode (capped at π), π in the full-rotation mode.
+    pub fn delta(self, bounded: f64) -> f64 {
+        match self {
+            ClosureMode::Bounded => bounded.min(PI),
+            ClosureMode::FullRotation => PI,
+        }
+    }
+
+    /// The scenario spelling.
+    pub fn name(self) -> &'static str {
+        match self {
+            ClosureMode::Bounded => "bounded",
+            ClosureMode::FullRotation => "full_rotation",
+        }
+    }
+}

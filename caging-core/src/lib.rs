@@ -82,7 +82,7 @@ pub mod ring;
 pub mod se2;
 pub mod truth;
 
-pub use closure::{ClosureInput, ClosureReport, closure_test, team_closure};
+pub use closure::{ClosureInput, ClosureMode, ClosureReport, closure_test, team_closure};
 pub use constraint::{
     ActiveConstraint, ActiveKind, CageGeometry, ObjectEstimate, PairTest, Pose, RobotShape,
     ShapeError,

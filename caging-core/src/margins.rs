@@ -27,6 +27,7 @@
 //! for discs). A team whose longest ring is shorter can never close.
 
 use crate::MAX_ROBOTS;
+use crate::closure::ClosureMode;
 use crate::constraint::{CageGeometry, RobotShape, ShapeError};
 use crate::controller::ControllerConfig;
 use crate::polygon::ConvexPolygon;
@@ -108,6 +109,9 @@ pub struct Margins {
     pub pair_inflation: f64,
     /// Perimeter of the shortest ring about the object (m).
     pub ring_perimeter: f64,
+    /// The closure the feasibility test is for ([`Margins::with_closure`]).
+    #[serde(default)]
+    pub closure: ClosureMode,
 }
 
 /// Why the margins cannot be derived, or an override breaks their rules.
@@ -326,6 +330,7 @@ impl Margins {
             min_robots: usize::MAX,
             chord_support,
             pair_inflation,
+            closure: ClosureMode::Bounded,
         };
         margins.min_robots = margins.smallest_team();
         Ok(margins)
@@ -398,6 +403,26 @@ impl Margins {
             min_robots: self.min_robots,
             feasible: robots >= MIN_TEAM && reach >= self.ring_perimeter,
         }
+    }
+
+    /// The margins for agents testing closure in `mode`. In the full-rotation mode a pair
+    /// claims only if its C-obstacles overlap at every orientation, which for disc robots is
+    /// exactly |d| ≤ min h_D + 2r + δ1 (the intersection of all rotations of D ⊕ B_2r is the
+    /// disc of radius min h_D + 2r), whatever the pair's direction: every chord of the ring
+    /// gets the least support, so the longest ring is m·(min h_D + 2r + δ1), a bound that
+    /// needs no assumption on how the chords turn. The slot ring is unchanged: it was already
+    /// sized on the least support (G_c), which is the full-rotation G of its neighbours.
+    pub fn with_closure(mut self, mode: ClosureMode) -> Self {
+        self.closure = mode;
+        if mode == ClosureMode::FullRotation {
+            let h_min = -self.g_touch;
+            for (m, s) in self.chord_support.iter_mut().enumerate() {
+                *s = m as f64 * h_min;
+            }
+            self.spacing_max = h_min + self.pair_inflation + self.delta1;
+            self.min_robots = self.smallest_team();
+        }
+        self
     }
 
     /// With δ1 (for instance an override) in place of the derived one.
@@ -517,6 +542,31 @@ mod tests {
         assert!(m.feasibility(4).feasible, "{:?}", m.feasibility(4));
         assert!(!m.feasibility(3).feasible, "{:?}", m.feasibility(3));
         assert_eq!(m.feasibility(3).min_robots, 4);
+    }
+
+    #[test]
+    fn full_rotation_gives_every_chord_the_least_width_and_needs_a_larger_team() {
+        let rod = ConvexPolygon::rectangle(1.0, 0.12).unwrap();
+        let disc = RobotShape::Disc { radius: 0.08 };
+        let bounded = Margins::derive(&rod, &disc, &inputs(18)).unwrap();
+        let full = bounded.clone().with_closure(ClosureMode::FullRotation);
+        for m in 3..=18 {
+            let exact = m as f64 * (0.12 + 0.16 + full.delta1);
+            assert!((full.longest_ring(m) - exact).abs() < 1e-9, "m = {m}");
+            assert!(full.longest_ring(m) <= bounded.longest_ring(m));
+        }
+        assert_eq!(full.min_robots, 12);
+        assert!(bounded.min_robots < full.min_robots, "{bounded:?}");
+        assert!(!full.feasibility(11).feasible && full.feasibility(12).feasible);
+        // The band and the slot ring do not change.
+        assert_eq!(
+            (full.delta1, full.delta2, full.slot_radius),
+            (bounded.delta1, bounded.delta2, bounded.slot_radius)
+        );
+        // An override of δ1 keeps the mode's spacing.
+        let tighter = full.clone().with_delta1(full.delta1 - 0.02);
+        assert!(tighter.min_robots >= 12);
+        assert!((tighter.longest_ring(12) - 12.0 * (0.28 + full.delta1 - 0.02)).abs() < 1e-9);
     }
 
     #[test]

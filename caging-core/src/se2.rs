@@ -17,8 +17,16 @@
 //!
 //! Slices are built only when the search reaches them: a cage that blocks rotation within a
 //! few slices costs a few unions; a free-spinning cage costs K.
+//!
+//! Before the slices, a certificate that holds at every orientation at once (the tube, the
+//! truth-side counterpart of the agents' full-rotation closure, [`caged_under_any_rotation`]):
+//! if every pair of robots consecutive about the object is closer than the object's least
+//! width, their C-obstacles overlap at every orientation, a loop through the overlaps lies in
+//! the obstacles at every orientation, and an object the loop winds around at its true pose
+//! can never cross it. It costs O(n·l²) (l footprint vertices) and no union.
 
 use crate::constraint::{Pose, RobotShape};
+use crate::difference_body::DifferenceBody;
 use crate::polygon::ConvexPolygon;
 use crate::truth::{c_obstacle, footprint};
 use geo::{
@@ -161,9 +169,177 @@ fn reaches_outside(region: &(Polygon<f64>, Rect<f64>), slice: &Slice) -> bool {
     })
 }
 
+/// The closest point to `p` of the segment from `a` to `b`.
+fn closest_on_segment(p: DVec2, a: DVec2, b: DVec2) -> DVec2 {
+    let ab = b - a;
+    let len2 = ab.length_squared();
+    if len2 <= 0.0 {
+        return a;
+    }
+    a + ab * ((p - a).dot(ab) / len2).clamp(0.0, 1.0)
+}
+
+/// Whether `p` lies in the convex polygon `poly` (closed, either orientation, ≥ 3 vertices).
+fn in_convex(p: DVec2, poly: &[DVec2]) -> bool {
+    if poly.len() < 3 {
+        return false;
+    }
+    let (mut pos, mut neg) = (false, false);
+    for (i, a) in poly.iter().enumerate() {
+        let b = poly[(i + 1) % poly.len()];
+        let c = (b - *a).perp_dot(p - *a);
+        pos |= c > 0.0;
+        neg |= c < 0.0;
+    }
+    !(pos && neg)
+}
+
+/// The edges of a vertex list as segments (one degenerate segment for a single point).
+fn segments(poly: &[DVec2]) -> impl Iterator<Item = (DVec2, DVec2)> + '_ {
+    let n = poly.len();
+    (0..n).map(move |i| (poly[i], poly[(i + 1) % n]))
+}
+
+/// The intersection point of two segments, if they cross or touch (not collinear).
+fn crossing(a: (DVec2, DVec2), b: (DVec2, DVec2)) -> Option<DVec2> {
+    let (r, s) = (a.1 - a.0, b.1 - b.0);
+    let den = r.perp_dot(s);
+    if den.abs() <= 1e-300 {
+        return None;
+    }
+    let t = (b.0 - a.0).perp_dot(s) / den;
+    let u = (b.0 - a.0).perp_dot(r) / den;
+    ((0.0..=1.0).contains(&t) && (0.0..=1.0).contains(&u)).then(|| a.0 + r * t)
+}
+
+/// A closest pair of points (a in `p`, b in `q`) of two convex footprints; one common point
+/// twice when they meet.
+fn closest_points(p: &[DVec2], q: &[DVec2]) -> (DVec2, DVec2) {
+    let common = p
+        .iter()
+        .copied()
+        .find(|&v| in_convex(v, q))
+        .or_else(|| q.iter().copied().find(|&v| in_convex(v, p)))
+        .or_else(|| segments(p).find_map(|e| segments(q).find_map(|f| crossing(e, f))));
+    if let Some(c) = common {
+        return (c, c);
+    }
+    // Disjoint convex polygons: the closest pair joins a vertex of one to an edge of the other.
+    let mut best = (f64::INFINITY, DVec2::ZERO, DVec2::ZERO);
+    for &v in p {
+        for (a, b) in segments(q) {
+            let w = closest_on_segment(v, a, b);
+            let d = (v - w).length_squared();
+            if d < best.0 {
+                best = (d, v, w);
+            }
+        }
+    }
+    for &v in q {
+        for (a, b) in segments(p) {
+            let w = closest_on_segment(v, a, b);
+            let d = (v - w).length_squared();
+            if d < best.0 {
+                best = (d, w, v);
+            }
+        }
+    }
+    (best.1, best.2)
+}
+
+/// How many times the closed polygon `points` winds counter-clockwise around `q` (which it
+/// must not pass through).
+fn winding_number(points: &[DVec2], q: DVec2) -> i64 {
+    let total: f64 = segments(points)
+        .map(|(a, b)| {
+            let (u, v) = (a - q, b - q);
+            u.perp_dot(v).atan2(u.dot(v))
+        })
+        .sum();
+    (total / TAU).round() as i64
+}
+
+/// The tube certificate: caged in SE(2) at every resolution, when it holds.
+///
+/// Order the robots by angle about the object and take each consecutive pair's closest points
+/// a ∈ A_i, b ∈ A_k. If |a − b| is below the object's least width min h_D, then a − b lies
+/// inside R(φ)D at every φ (the intersection of all rotations of D is the disc of radius
+/// min h_D), so the two open C-obstacles overlap at every orientation: w(φ) = a − R(φ)u(φ),
+/// u(φ) interior to O ∩ (R(−φ)(a − b) + O) (its centroid is continuous in φ), lies in both.
+/// The loop s_1 → w_12 → s_2 → … (s_i = centre of A_i − R(φ)·centroid(O), interior to
+/// C_i(φ)) then lies in the open obstacles at every orientation and varies continuously with
+/// φ. Along any motion (x(t), φ(t)) in free space the loop's winding number about x(t) cannot
+/// change (x(t) never meets the loop), and it is 0 far away: an object the loop winds around
+/// at its true pose is caged under any rotation. The loop at the true orientation is built
+/// here (the witness from [`DifferenceBody::split`], interior to both obstacles) and its
+/// winding number counted exactly. Sound; not complete (a cage whose robots stand further
+/// apart than the least width is left to the slices).
+pub fn caged_under_any_rotation(
+    object: &ConvexPolygon,
+    object_pose: Pose,
+    footprints: &[Vec<DVec2>],
+) -> bool {
+    let n = footprints.len();
+    // Fewer than three convex robots never cage a convex object.
+    if n < 3 || footprints.iter().any(Vec::is_empty) {
+        return false;
+    }
+    let body = DifferenceBody::new(object);
+    let h_min = body.min_offset();
+    let q = object_pose.position;
+    let centres: Vec<DVec2> = footprints
+        .iter()
+        .map(|f| f.iter().copied().sum::<DVec2>() / f.len() as f64)
+        .collect();
+    let bearing = |c: DVec2| (c - q).y.atan2((c - q).x);
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&i, &k| bearing(centres[i]).total_cmp(&bearing(centres[k])));
+    let rot = DVec2::from_angle(object_pose.theta);
+    let centroid = rot.rotate(body.object_centroid());
+    let mut chain = Vec::with_capacity(2 * n);
+    for (idx, &i) in order.iter().enumerate() {
+        let k = order[(idx + 1) % n];
+        let (a, b) = closest_points(&footprints[i], &footprints[k]);
+        let d = a - b;
+        // Strictly inside the disc of radius min h_D: interior of D at every orientation.
+        if !(d.length() < h_min * (1.0 - 1e-9)) {
+            return false;
+        }
+        let (u, _) = body.split(DVec2::from_angle(-object_pose.theta).rotate(d));
+        chain.push(centres[i] - centroid);
+        chain.push(a - rot.rotate(u));
+    }
+    // The object must be free at its true pose (in no obstacle's interior).
+    let at = Point::new(q.x, q.y);
+    if footprints
+        .iter()
+        .any(|f| c_obstacle(object, object_pose.theta, f).contains(&at))
+    {
+        return false;
+    }
+    winding_number(&chain, q) != 0
+}
+
 /// Is the object at `object_pose` caged in SE(2) by robots given as world-frame footprints,
-/// at a resolution of `slices` orientation slices (at least [`MIN_SLICES`])?
+/// at a resolution of `slices` orientation slices (at least [`MIN_SLICES`])? The tube
+/// certificate first ([`caged_under_any_rotation`], `slices_built` 0), then the slices.
 pub fn object_caged_se2_footprints(
+    object: &ConvexPolygon,
+    object_pose: Pose,
+    footprints: &[Vec<DVec2>],
+    slices: usize,
+) -> Se2Verdict {
+    if caged_under_any_rotation(object, object_pose, footprints) {
+        return Se2Verdict {
+            caged: true,
+            slices_built: 0,
+        };
+    }
+    sliced_se2_footprints(object, object_pose, footprints, slices)
+}
+
+/// The orientation-slice search alone (no tube certificate): for the tests and the bench.
+pub fn sliced_se2_footprints(
     object: &ConvexPolygon,
     object_pose: Pose,
     footprints: &[Vec<DVec2>],
@@ -286,9 +462,67 @@ mod tests {
         let ring: Vec<DVec2> = (0..8)
             .map(|k| DVec2::from_angle(k as f64 * TAU / 8.0) * 0.32)
             .collect();
-        let v = object_caged_se2(&object, Pose::new(DVec2::ZERO, 0.0), &discs(&ring, 0.1), 90);
+        let robots = discs(&ring, 0.1);
+        let pose = Pose::new(DVec2::ZERO, 0.0);
+        let v = object_caged_se2(&object, pose, &robots, 90);
         assert!(v.caged);
-        assert_eq!(v.slices_built, 90, "a spinning cage visits every slice");
+        assert_eq!(
+            v.slices_built, 0,
+            "neighbours closer than the width: the tube holds"
+        );
+        let fps: Vec<Vec<DVec2>> = robots.iter().map(|(s, p)| footprint(s, *p)).collect();
+        let sliced = sliced_se2_footprints(&object, pose, &fps, 90);
+        assert!(sliced.caged);
+        assert_eq!(
+            sliced.slices_built, 90,
+            "a spinning cage visits every slice"
+        );
+    }
+
+    #[test]
+    fn a_ring_with_one_gap_wider_than_the_object_is_not_a_tube() {
+        // Seven of the eight discs: the missing one leaves a gap the thin object fits through.
+        let object = ConvexPolygon::rectangle(0.3, 0.06).unwrap();
+        let ring: Vec<DVec2> = (1..8)
+            .map(|k| DVec2::from_angle(k as f64 * TAU / 8.0) * 0.3)
+            .collect();
+        let fps: Vec<Vec<DVec2>> = discs(&ring, 0.1)
+            .iter()
+            .map(|(s, p)| footprint(s, *p))
+            .collect();
+        assert!(!caged_under_any_rotation(
+            &object,
+            Pose::new(DVec2::ZERO, 0.0),
+            &fps
+        ));
+    }
+
+    #[test]
+    fn closest_points_of_two_squares_and_of_overlapping_ones() {
+        let square = |c: DVec2| -> Vec<DVec2> {
+            [(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)]
+                .iter()
+                .map(|&(x, y)| c + DVec2::new(x, y))
+                .collect()
+        };
+        let (a, b) = closest_points(&square(DVec2::ZERO), &square(DVec2::new(2.0, 0.2)));
+        assert!(((a - b).length() - 1.0).abs() < 1e-12, "{a} {b}");
+        let (a, b) = closest_points(&square(DVec2::ZERO), &square(DVec2::new(0.7, 0.7)));
+        assert_eq!(a, b);
+        assert!(in_convex(a, &square(DVec2::ZERO)) && in_convex(a, &square(DVec2::new(0.7, 0.7))));
+        // A point footprint against a square.
+        let (a, b) = closest_points(&[DVec2::new(0.0, 2.0)], &square(DVec2::ZERO));
+        assert!((a - b - DVec2::new(0.0, 1.5)).length() < 1e-12);
+    }
+
+    #[test]
+    fn the_winding_number_counts_turns_about_the_point() {
+        let ring: Vec<DVec2> = (0..6).map(|k| DVec2::from_angle(k as f64)).collect();
+        assert_eq!(winding_number(&ring, DVec2::ZERO), 1);
+        let mut back = ring.clone();
+        back.reverse();
+        assert_eq!(winding_number(&back, DVec2::ZERO), -1);
+        assert_eq!(winding_number(&ring, DVec2::new(3.0, 0.0)), 0);
     }
 
     #[test]

@@ -11,6 +11,16 @@ struct Config {
     robots: Vec<Pose>,
 }
 
+impl Config {
+    /// The object overlaps a robot in the truth: not a configuration a run can reach.
+    fn object_overlaps_a_robot(&self) -> bool {
+        let cl = Clearance::new(&self.object, self.pose.theta, &self.shape);
+        self.robots
+            .iter()
+            .any(|&r| cl.clearance(self.pose.position, r) < 0.0)
+    }
+}
+
 /// Robots roughly around the object near its boundary, so a good share is caged.
 fn random_config(rng: &mut Rng) -> Config {
     let object = random_polygon(rng, 1.0);
@@ -120,12 +130,7 @@ fn closure_claims_are_never_escapable() {
             delta,
         };
         // The object must not overlap a robot in the truth.
-        let cl = Clearance::new(&cfg.object, cfg.pose.theta, &cfg.shape);
-        if cfg
-            .robots
-            .iter()
-            .any(|&r| cl.clearance(cfg.pose.position, r) < 0.0)
-        {
+        if cfg.object_overlaps_a_robot() {
             continue;
         }
         configs += 1;
@@ -165,12 +170,7 @@ fn truth_agrees_with_flood_fill() {
     let (mut n, mut caged, mut ambiguous) = (0, 0, 0);
     for trial in 0..160 {
         let cfg = random_config(&mut rng);
-        let cl = Clearance::new(&cfg.object, cfg.pose.theta, &cfg.shape);
-        if cfg
-            .robots
-            .iter()
-            .any(|&r| cl.clearance(cfg.pose.position, r) < 0.0)
-        {
+        if cfg.object_overlaps_a_robot() {
             continue;
         }
         n += 1;
@@ -270,9 +270,20 @@ fn a_hexagon_spinning_freely_in_a_ring_is_caged_in_se2() {
         })
         .collect();
     let pose = Pose::new(DVec2::ZERO, 0.3);
-    let se2 = se2::object_caged_se2(&hexagon, pose, &with_shape(&disc, &robots), 90);
+    let bodies = with_shape(&disc, &robots);
+    let se2 = se2::object_caged_se2(&hexagon, pose, &bodies, 90);
     assert!(se2.caged);
-    assert_eq!(se2.slices_built, 90, "it spins: every slice is needed");
+    assert_eq!(
+        se2.slices_built, 0,
+        "neighbours closer than its width: the tube holds"
+    );
+    let footprints: Vec<Vec<DVec2>> = bodies
+        .iter()
+        .map(|(s, p)| truth::footprint(s, *p))
+        .collect();
+    let sliced = se2::sliced_se2_footprints(&hexagon, pose, &footprints, 90);
+    assert!(sliced.caged);
+    assert_eq!(sliced.slices_built, 90, "it spins: every slice is needed");
     assert!(!flood_escapes_se2(
         &hexagon, pose, &robots, &disc, GRID_H, GRID_TURNS, true
     ));
@@ -283,7 +294,7 @@ fn se2_cages_are_never_escapable_by_the_brute_force_reference() {
     let mut rng = Rng::new(15);
     let slices = 72;
     let (mut configs, mut certified, mut translation_caged) = (0, 0, 0);
-    let (mut reference_caged, mut agreed) = (0, 0);
+    let (mut reference_caged, mut agreed, mut tube) = (0, 0, 0);
     for trial in 0..400 {
         // Half the trials ring the object closely, where rotation often stays trapped.
         let cfg = if trial % 2 == 0 {
@@ -291,18 +302,14 @@ fn se2_cages_are_never_escapable_by_the_brute_force_reference() {
         } else {
             random_ring(&mut rng)
         };
-        let cl = Clearance::new(&cfg.object, cfg.pose.theta, &cfg.shape);
-        if cfg
-            .robots
-            .iter()
-            .any(|&r| cl.clearance(cfg.pose.position, r) < 0.0)
-        {
+        if cfg.object_overlaps_a_robot() {
             continue;
         }
         configs += 1;
         let rs = with_shape(&cfg.shape, &cfg.robots);
         let translation = truth::object_caged(&cfg.object, cfg.pose, &rs);
         let se2 = se2::object_caged_se2(&cfg.object, cfg.pose, &rs, slices);
+        tube += usize::from(se2.caged && se2.slices_built == 0);
         translation_caged += usize::from(translation);
         // How often the check finds a cage the reference cannot break (it is conservative,
         // by ≈ 2ε at 72 slices, so this is a rate, not an assertion).
@@ -343,11 +350,84 @@ fn se2_cages_are_never_escapable_by_the_brute_force_reference() {
         }
     }
     println!(
-        "se2: {configs} configs, {translation_caged} translation-caged, {certified} SE(2)-certified, \
-         0 escapes; the reference finds no escape in {reference_caged}, the check certifies {agreed} of them"
+        "se2: {configs} configs, {translation_caged} translation-caged, {certified} SE(2)-certified \
+         ({tube} by the tube certificate), 0 escapes; the reference finds no escape in \
+         {reference_caged}, the check certifies {agreed} of them"
     );
+    assert!(tube > 5, "too few tube certificates ({tube}) to test it");
     assert!(
         certified > 30,
         "too few SE(2) cages ({certified}) to mean anything"
+    );
+}
+
+/// Discs evenly around the object at `radius` about its position, `n` of them.
+fn ring_about(pose: Pose, n: usize, radius: f64) -> Vec<Pose> {
+    (0..n)
+        .map(|k| {
+            let a = 0.2 + std::f64::consts::TAU * k as f64 / n as f64;
+            Pose::new(pose.position + DVec2::from_angle(a) * radius, 0.0)
+        })
+        .collect()
+}
+
+#[test]
+fn full_rotation_claims_about_a_thin_rod_are_caged_in_se2() {
+    // The agents' full-rotation closure (Δ = π) about the shipped scenario's rod, discs on
+    // rings of several radii and team sizes: every claim must be a cage under rotation for the
+    // brute-force reference.
+    let rod = ConvexPolygon::rectangle(1.0, 0.12).unwrap();
+    let disc = RobotShape::Disc { radius: 0.08 };
+    let delta1 = -0.0325;
+    let pose = Pose::new(DVec2::new(0.1, -0.2), 0.4);
+    let estimate = |delta| ObjectEstimate {
+        position: pose.position,
+        theta: pose.theta,
+        delta,
+    };
+    let mut full_claims = 0;
+    for n in [8usize, 12, 16, 18] {
+        for radius in [0.6, 0.66, 0.72] {
+            let cfg = Config {
+                object: rod.clone(),
+                pose,
+                shape: disc.clone(),
+                robots: ring_about(pose, n, radius),
+            };
+            if cfg.object_overlaps_a_robot() {
+                continue;
+            }
+            let full = claims(&cfg, estimate(std::f64::consts::PI), delta1);
+            // Δ = π asks more of every pair than any smaller interval.
+            assert!(
+                !full || claims(&cfg, estimate(0.05), delta1),
+                "n={n} r={radius}: a full-rotation claim without the bounded one"
+            );
+            if full {
+                full_claims += 1;
+                assert!(
+                    !flood_escapes_se2(&rod, pose, &cfg.robots, &disc, GRID_H, GRID_TURNS, false),
+                    "n={n} r={radius}: full-rotation claim, the rod turns out"
+                );
+            }
+        }
+    }
+    assert!(full_claims >= 2, "only {full_claims} full-rotation claims");
+    // And the mode matters: four discs claim bounded closure about the rod with its
+    // orientation known exactly (it then turns out, see above), never full-rotation closure.
+    let cfg = Config {
+        object: rod.clone(),
+        pose: Pose::new(DVec2::ZERO, 0.0),
+        shape: RobotShape::Disc { radius: 0.1 },
+        robots: discs_at(&[(0.65, 0.0), (0.0, 0.28), (-0.65, 0.0), (0.0, -0.28)]),
+    };
+    let at = |delta| ObjectEstimate {
+        delta,
+        ..ObjectEstimate::default()
+    };
+    assert!(claims(&cfg, at(0.0), delta1), "bounded claim");
+    assert!(
+        !claims(&cfg, at(std::f64::consts::PI), delta1),
+        "no full claim"
     );
 }

@@ -145,6 +145,8 @@ pub struct Agent {
     goal: DVec2,
     goal_tolerance: f64,
     object_omega_max: f64,
+    /// `controller.closure`: Δ as above, or π (full rotation).
+    closure: caging_core::ClosureMode,
     period_ns: u64,
     started_ns: u64,
     last_estimate: Option<Estimate>,
@@ -204,6 +206,7 @@ impl Agent {
             goal: resolved.goal(),
             goal_tolerance: resolved.controller_config().goal_tolerance,
             object_omega_max: s.controller.object_omega_max_rps,
+            closure: s.controller.closure,
             period_ns: ms(resolved.agent_timing[robot].period_ms),
             started_ns: now_ns,
             last_estimate: None,
@@ -327,8 +330,9 @@ impl Agent {
             input.object = ObjectEstimate {
                 position: e.object_pose.position(),
                 theta: e.object_pose.theta,
-                delta: (e.object_theta_bound + self.object_omega_max * horizon_s)
-                    .min(core::f64::consts::PI),
+                delta: self
+                    .closure
+                    .delta(e.object_theta_bound + self.object_omega_max * horizon_s),
             };
             input.object_at_goal =
                 (e.object_pose.position() - self.goal).length() <= self.goal_tolerance;

@@ -8,6 +8,9 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+/// `controller.closure`: which orientations the agents' closure test covers (`"bounded"` or
+/// `"full_rotation"`).
+pub use caging_core::ClosureMode;
 /// `robots.kinematics`: the one kinematics type, caging-core's (`"holonomic"` or
 /// `"differential_drive"` in a scenario file).
 pub use caging_core::Kinematics;
@@ -242,6 +245,12 @@ pub struct ControllerSpec {
     /// interval Δ = ω_max·ΔT + estimate bound of the rotation-robust test.
     #[serde(default = "defaults::object_omega_max")]
     pub object_omega_max_rps: f64,
+    /// `"bounded"` (default): the rotation-robust test over Δ = estimate bound + ω_max·ΔT.
+    /// `"full_rotation"`: Δ = π, every pair's C-obstacles overlap at every orientation, so
+    /// the cage holds under any rotation; needs a denser ring (the feasibility test says how
+    /// many robots).
+    #[serde(default)]
+    pub closure: ClosureMode,
 }
 
 impl Default for ControllerSpec {
@@ -254,6 +263,7 @@ impl Default for ControllerSpec {
             hysteresis_m: None,
             lookahead_m: defaults::lookahead(),
             object_omega_max_rps: defaults::object_omega_max(),
+            closure: ClosureMode::default(),
         }
     }
 }
@@ -786,11 +796,15 @@ impl ResolvedScenario {
         let f = self.feasibility(robots);
         (!f.feasible).then(|| {
             format!(
-                "infeasible: {robots} robots of footprint {} cannot cage the object ({}): the \
-                 longest ring they can close at delta1 = {:.3} m is {:.3} m, the object's needs \
-                 {:.3} m; at least {} robots are needed",
+                "infeasible: {robots} robots of footprint {} cannot cage the object ({}){}: \
+                 the longest ring they can close at delta1 = {:.3} m is {:.3} m, the object's \
+                 needs {:.3} m; at least {} robots are needed",
                 self.robot_footprint.describe(),
                 self.scenario.object.shape.describe(),
+                match self.scenario.controller.closure {
+                    ClosureMode::Bounded => "",
+                    ClosureMode::FullRotation => " against full rotation (controller.closure)",
+                },
                 self.controller_config().delta1,
                 f.reach,
                 f.ring_perimeter,
@@ -1048,7 +1062,8 @@ impl Scenario {
             ),
         };
         let margins = Margins::derive(&object, &robot_shape, &margin_inputs(self, &agent_timing))
-            .map_err(|e| self.margin_error(e))?;
+            .map_err(|e| self.margin_error(e))?
+            .with_closure(c.closure);
         let resolved = ResolvedScenario {
             scenario: self.clone(),
             object_vertices: to_pairs(object.vertices()),

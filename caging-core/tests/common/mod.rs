@@ -109,6 +109,29 @@ impl Clearance {
 /// than `inflate` (inflate = +h/√2: only cells wholly inside an obstacle block, so any true
 /// escape is found; inflate = −h/√2: any cell touching an obstacle blocks, so a true cage is
 /// never missed). Returns true if the object can escape beyond all obstacles.
+/// How far from the object's position `q` a flood fill must reach to be beyond every robot:
+/// the farthest robot, the object's and a robot's bounding radii, and two cells.
+fn grid_reach(
+    object: &ConvexPolygon,
+    q: DVec2,
+    robots: &[Pose],
+    shape: &RobotShape,
+    h: f64,
+) -> f64 {
+    let robot_radius = match shape {
+        RobotShape::Point => 0.0,
+        RobotShape::Disc { radius } => *radius,
+        RobotShape::Polygon(p) => p.circumradius(),
+    };
+    robots
+        .iter()
+        .map(|r| (r.position - q).length())
+        .fold(0.0, f64::max)
+        + object.circumradius()
+        + robot_radius
+        + 2.0 * h
+}
+
 pub fn flood_escapes(
     object: &ConvexPolygon,
     object_pose: Pose,
@@ -119,18 +142,7 @@ pub fn flood_escapes(
 ) -> bool {
     let cl = Clearance::new(object, object_pose.theta, shape);
     let q = object_pose.position;
-    let rob_r = match shape {
-        RobotShape::Point => 0.0,
-        RobotShape::Disc { radius } => *radius,
-        RobotShape::Polygon(p) => p.circumradius(),
-    };
-    let reach = robots
-        .iter()
-        .map(|r| (r.position - q).length())
-        .fold(0.0, f64::max)
-        + object.circumradius()
-        + rob_r
-        + 2.0 * h;
+    let reach = grid_reach(object, q, robots, shape, h);
     let half = (reach / h).ceil() as i64 + 1;
     let side = (2 * half + 1) as usize;
     let inflate = if conservative {
@@ -248,18 +260,7 @@ pub fn flood_escapes_se2(
     let rho = object.circumradius();
     let ht = std::f64::consts::TAU / turns as f64;
     let m = h * std::f64::consts::FRAC_1_SQRT_2 + 2.0 * rho * (ht / 4.0).sin();
-    let rob_r = match shape {
-        RobotShape::Point => 0.0,
-        RobotShape::Disc { radius } => *radius,
-        RobotShape::Polygon(p) => p.circumradius(),
-    };
-    let reach = robots
-        .iter()
-        .map(|r| (r.position - q).length())
-        .fold(0.0, f64::max)
-        + rho
-        + rob_r
-        + 2.0 * h;
+    let reach = grid_reach(object, q, robots, shape, h);
     let cl = PoseClearance::new(object, shape);
     let blocked = |i: i64, j: i64, k: i64| {
         let at = Pose::new(

@@ -277,3 +277,36 @@ fn the_shipped_scenarios_resolve() {
     }
     assert!(count >= 5, "only {count} scenarios in {}", dir.display());
 }
+
+#[test]
+fn the_rod_needs_a_dense_team_against_full_rotation_and_the_reason_names_it() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/rod-full-rotation.toml");
+    let s = Scenario::from_file(&path).unwrap();
+    assert_eq!(s.controller.closure, ClosureMode::FullRotation);
+    let full = s.resolve().unwrap();
+    assert!(full.infeasible_reason(full.robot_count()).is_none());
+    let min = full.feasibility(full.robot_count()).min_robots;
+    assert_eq!(min, 12, "{:?}", full.feasibility(full.robot_count()));
+    let reason = full
+        .infeasible_reason(min - 1)
+        .expect("one robot fewer than the minimum cannot cage the rod against full rotation");
+    assert!(reason.contains("against full rotation"), "{reason}");
+    assert!(reason.contains("at least 12 robots"), "{reason}");
+    // The bounded mode needs far fewer: the rod's length helps every pair along it.
+    let mut bounded = s.clone();
+    bounded.controller.closure = ClosureMode::Bounded;
+    let b = bounded.resolve().unwrap();
+    assert!(b.feasibility(min - 1).feasible);
+    assert!(b.feasibility(b.robot_count()).min_robots < min);
+    // The slot ring is the same in both modes: it was sized on the least width already.
+    assert_eq!(b.margins.slot_radius, full.margins.slot_radius);
+}
+
+#[test]
+fn an_unknown_closure_mode_is_refused() {
+    let text = Scenario::builtin_default()
+        .to_toml()
+        .replace("closure = \"bounded\"", "closure = \"sometimes\"");
+    assert!(text.contains("sometimes"));
+    assert!(Scenario::from_toml(&text, "test").is_err());
+}
