@@ -209,7 +209,7 @@ fn crossing(a: (DVec2, DVec2), b: (DVec2, DVec2)) -> Option<DVec2> {
     }
     let t = (b.0 - a.0).perp_dot(s) / den;
     let u = (b.0 - a.0).perp_dot(r) / den;
-    ((0.0..=1.0).contains(&t) && (0.0..=1.0).contains(&u)).then(|| a.0 + r * t)
+    ((0.0..=1.0).contains(&t) && (0.0..=1.0).contains(&u)).then_some(a.0 + r * t)
 }
 
 /// A closest pair of points (a in `p`, b in `q`) of two convex footprints; one common point
@@ -302,7 +302,8 @@ pub fn caged_under_any_rotation(
         let (a, b) = closest_points(&footprints[i], &footprints[k]);
         let d = a - b;
         // Strictly inside the disc of radius min h_D: interior of D at every orientation.
-        if !(d.length() < h_min * (1.0 - 1e-9)) {
+        let overlaps_at_every_orientation = d.length() < h_min * (1.0 - 1e-9);
+        if !overlaps_at_every_orientation {
             return false;
         }
         let (u, _) = body.split(DVec2::from_angle(-object_pose.theta).rotate(d));
