@@ -146,6 +146,8 @@ pub struct Agent {
     staleness: Staleness,
     goal: DVec2,
     goal_tolerance: f64,
+    /// `controller.closure`: the tracked Δ, or π (full rotation).
+    closure: caging_core::ClosureMode,
     period_ns: u64,
     started_ns: u64,
     last_estimate: Option<Estimate>,
@@ -206,6 +208,7 @@ impl Agent {
             },
             goal: resolved.goal(),
             goal_tolerance: resolved.controller_config().goal_tolerance,
+            closure: s.controller.closure,
             period_ns: ms(resolved.agent_timing[robot].period_ms),
             started_ns: now_ns,
             last_estimate: None,
@@ -367,7 +370,7 @@ impl Agent {
             input.object = ObjectEstimate {
                 position: view.position,
                 theta: view.theta,
-                delta: view.delta.min(core::f64::consts::PI),
+                delta: self.closure.delta(view.delta),
             };
             input.object_at_goal = (view.position - self.goal).length() <= self.goal_tolerance;
         }
