@@ -10,46 +10,21 @@
 use std::time::Duration;
 
 use caging_runtime::alloc_count::{
-    Allocations, CountingAllocator, Window, assert_counter_sees_allocations, is_counting,
+    CountingAllocator, assert_counter_sees_allocations, is_counting,
 };
 use caging_runtime::driver::{Driver, Exit, LoopConfig};
 use caging_runtime::lockstep::{Wake, Waker};
 use caging_runtime::watch::NoPeers;
 use caging_runtime::{
     CycleContext, Limits, PublishError, Publisher, ReceiveError, RtConfig, RunNamespace,
-    Subscriber, Task, TaskPorts, Topic, Wired, WorldState, create_node, liveliness,
+    Subscriber, TaskPorts, Topic, Wired, WorldState, create_node, liveliness,
 };
+
+mod common;
+use common::EchoTask;
 
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;
-
-/// Turns counting on at cycle `count_from` and off at `count_to`, on the loop thread.
-struct EchoTask {
-    cycle: u64,
-    count_from: u64,
-    count_to: u64,
-    window: Option<Window>,
-    counted: Option<Allocations>,
-}
-
-impl Task for EchoTask {
-    type Input = Option<WorldState>;
-    type Output = WorldState;
-
-    fn process(&mut self, _cx: &CycleContext, input: &Option<WorldState>, out: &mut WorldState) {
-        if self.cycle == self.count_from {
-            self.window = Some(Window::open());
-        }
-        if self.cycle == self.count_to {
-            self.counted = self.window.take().map(Window::close);
-        }
-        out.tick = self.cycle;
-        if let Some(state) = input {
-            out.sim_time_ns = state.tick;
-        }
-        self.cycle += 1;
-    }
-}
 
 struct EchoPorts {
     waker: Waker,
@@ -102,13 +77,7 @@ fn the_triggered_driver_runs_a_task_allocating_nothing_of_its_own_per_cycle() {
             publishes_counted: 0,
             received: 0,
         };
-        let task = EchoTask {
-            cycle: 0,
-            count_from: 50,
-            count_to: 1050,
-            window: None,
-            counted: None,
-        };
+        let task = EchoTask::counting(50, 1050);
         let mut first = WorldState::ZERO;
         first.robot_count = 3; // valid for the subscriber's limits
         let mut wired = Wired::new(task, ports, None, first);
