@@ -4,7 +4,7 @@
 /// The goal was reached with closure held throughout (or a command other than `run`
 /// succeeded).
 pub const SUCCESS: u8 = 0;
-/// The run ended badly: timeout, closure lost, infeasible, a process died, or stopped by a signal.
+/// The run ended badly: timeout, closure lost, infeasible, stuck, a process died, or stopped by a signal.
 pub const RUN_FAILED: u8 = 1;
 /// A usage or scenario error: nothing was started.
 pub const USAGE: u8 = 2;
@@ -15,7 +15,7 @@ pub const INTERNAL: u8 = 70;
 pub const HELP: &str = "\
 Exit codes:
   0   the goal was reached with closure held throughout (other commands: success)
-  1   the run ended badly: timeout, closure lost, infeasible, a process died, or stopped by a signal
+  1   the run ended badly: timeout, closure lost, infeasible, stuck, a process died, or stopped by a signal
   2   usage or scenario error (also an unreadable recording for `caging report`): nothing started
   70  internal error: the launcher itself failed
 

@@ -4,6 +4,9 @@
 
 use std::time::{Duration, Instant};
 
+use caging_core::Mode;
+use caging_runtime::{AgentStatus, ResolvedScenario};
+
 use crate::report::Outcome;
 
 /// After first closure, the truth monitor finding the object uncaged this long ends the run.
@@ -61,6 +64,8 @@ pub struct RunFacts {
     /// Why the running agents cannot cage the object (the closed-form feasibility test), if
     /// they cannot.
     pub infeasible: Option<String>,
+    /// Why the team is getting nowhere ([`StuckWatch`]), if it is.
+    pub stuck: Option<String>,
 }
 
 /// The outcome the facts call for, with its reason, or `None` to go on. The rules are tried
@@ -117,6 +122,13 @@ pub fn decide(facts: &RunFacts) -> Option<(Outcome, String)> {
             "stopped by a signal (Ctrl-C / SIGTERM)".to_string(),
         ));
     }
+    // A team that has stopped getting anywhere says where it stands instead of waiting.
+    if let Some(reason) = &facts.stuck
+        && facts.infra_death.is_none()
+        && !facts.any_stalled
+    {
+        return Some((Outcome::Stuck, reason.clone()));
+    }
     if facts.elapsed_s > facts.time_limit_s {
         return Some((
             Outcome::Timeout,
@@ -139,6 +151,181 @@ pub fn decide(facts: &RunFacts) -> Option<(Outcome, String)> {
         ));
     }
     None
+}
+
+/// The pair of ring neighbours whose overlap is furthest from the claim threshold, as one of
+/// its robots reported it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WidestPair {
+    pub robot: usize,
+    pub neighbour: usize,
+    /// The pair's G (m) in that robot's test: it claims the pair at G ≤ δ1.
+    pub g: f64,
+}
+
+/// Ends a run that has stopped getting anywhere, from what the launcher sees: the agents'
+/// statuses and the object's distance to the goal. Progress is either of two measures
+/// reaching a new low by at least the hysteresis (twice one frame's pair noise, so noise
+/// alone rarely fakes it, and a fake only delays the verdict): the G of the widest ring pair
+/// (closing the cage) or the object's distance to the goal (carrying it). When neither has
+/// for one window, the run is stuck. The window is the time a robot takes once around the
+/// slot ring at the closure gain k1 (2π·slot radius / k1): any rearrangement of the ring the
+/// controller makes moves its robots along the ring at least that fast, so a team still
+/// converging shows progress well within it. A change in the number of running agents, a
+/// stalled process or a dead world-sim or vision-stub starts the window again (the outcome
+/// rules for those apply instead).
+#[derive(Debug, Clone, PartialEq)]
+pub struct StuckWatch {
+    window_s: f64,
+    step_m: f64,
+    delta1: f64,
+    slot_radius: f64,
+    k1: f64,
+    best_gap: f64,
+    best_goal_m: f64,
+    since_s: f64,
+    agents: Option<usize>,
+    widest: Option<WidestPair>,
+    goal_m: f64,
+    /// Looks since the last progress, and those at which every running agent claimed closure.
+    looks: u64,
+    claimed_looks: u64,
+}
+
+impl StuckWatch {
+    /// For a ring of slot radius `slot_radius` (m), closure gain `k1` (m/s), claim threshold
+    /// `delta1` and hysteresis `hysteresis` (m).
+    pub fn new(slot_radius: f64, k1: f64, delta1: f64, hysteresis: f64) -> Self {
+        Self {
+            window_s: 2.0 * std::f64::consts::PI * slot_radius / k1,
+            step_m: hysteresis,
+            delta1,
+            slot_radius,
+            k1,
+            best_gap: f64::INFINITY,
+            best_goal_m: f64::INFINITY,
+            since_s: 0.0,
+            agents: None,
+            widest: None,
+            goal_m: f64::INFINITY,
+            looks: 0,
+            claimed_looks: 0,
+        }
+    }
+
+    /// The watch for a scenario's derived slot ring and its controller's gain and band.
+    pub fn for_scenario(resolved: &ResolvedScenario) -> Self {
+        let c = resolved.controller_config();
+        Self::new(resolved.margins.slot_radius, c.k1, c.delta1, c.hysteresis)
+    }
+
+    /// How long (s) the team may go without progress.
+    pub fn window_s(&self) -> f64 {
+        self.window_s
+    }
+
+    /// What the launcher sees at sim time `now_s`: the object's distance to the goal, each
+    /// agent's newest status and which agents run; `paused` while a process is stalled or
+    /// world-sim or vision-stub is dead.
+    pub fn note(
+        &mut self,
+        now_s: f64,
+        goal_distance_m: f64,
+        statuses: &[Option<AgentStatus>],
+        running: &[bool],
+        paused: bool,
+    ) {
+        let agents = running.iter().filter(|r| **r).count();
+        if paused || self.agents != Some(agents) {
+            self.agents = Some(agents);
+            self.best_gap = f64::INFINITY;
+            self.best_goal_m = f64::INFINITY;
+            self.since_s = now_s;
+        }
+        let mut widest: Option<WidestPair> = None;
+        let mut claims = agents > 0;
+        for (i, status) in statuses.iter().enumerate() {
+            if !running.get(i).copied().unwrap_or(false) {
+                continue;
+            }
+            let Some(s) = status else {
+                claims = false;
+                continue;
+            };
+            claims &= s.closure_claimed == 1;
+            // A robot without a ring (SafeStop) tests no pair.
+            if s.inputs_valid != 1 || s.mode == Mode::SafeStop as u8 {
+                continue;
+            }
+            for (margin, neighbour) in [
+                (s.margin_left, s.left_neighbour),
+                (s.margin_right, s.right_neighbour),
+            ] {
+                let g = -margin;
+                if neighbour >= 0 && g.is_finite() && widest.is_none_or(|w| g > w.g) {
+                    widest = Some(WidestPair {
+                        robot: i,
+                        neighbour: neighbour as usize,
+                        g,
+                    });
+                }
+            }
+        }
+        self.goal_m = goal_distance_m;
+        let mut progress = false;
+        if let Some(w) = widest {
+            self.widest = Some(w);
+            if w.g < self.best_gap - self.step_m {
+                self.best_gap = w.g;
+                progress = true;
+            }
+        }
+        if goal_distance_m.is_finite() && goal_distance_m < self.best_goal_m - self.step_m {
+            self.best_goal_m = goal_distance_m;
+            progress = true;
+        }
+        if progress {
+            self.since_s = now_s;
+            self.looks = 0;
+            self.claimed_looks = 0;
+        }
+        self.looks += 1;
+        self.claimed_looks += u64::from(claims);
+    }
+
+    /// Why the team is stuck at sim time `now_s`, or `None` while it progresses.
+    pub fn stuck(&self, now_s: f64) -> Option<String> {
+        let idle = now_s - self.since_s;
+        if idle <= self.window_s {
+            return None;
+        }
+        let window = format!(
+            "{:.1} s (the time a robot takes once around the {:.2} m slot ring at k1 = {} m/s)",
+            self.window_s, self.slot_radius, self.k1
+        );
+        let goal = format!(
+            "the object is {:.2} m from the goal and came no closer than {:.2} m",
+            self.goal_m, self.best_goal_m
+        );
+        let claimed = self.claimed_looks as f64 / self.looks.max(1) as f64;
+        let claimed_text = format!("closure claimed on {:.0}% of that time", 100.0 * claimed);
+        // The wording only: which of the two measures a user should look at.
+        Some(if claimed >= 0.5 {
+            format!("stuck: for {window} {goal}, {claimed_text}: something blocks the transport")
+        } else {
+            let pair = self.widest.map_or_else(
+                || "no robot tests a ring pair".to_string(),
+                |w| {
+                    format!(
+                        "the widest pair, robot-{}/robot-{}, reads G = {:.3} m (best {:.3} m), \
+                         above the claim threshold delta1 = {:.3} m",
+                        w.robot, w.neighbour, w.g, self.best_gap, self.delta1
+                    )
+                },
+            );
+            format!("stuck: no progress for {window}: {pair}; {goal}, {claimed_text}")
+        })
+    }
 }
 
 /// When lockstep's simulated time last advanced, on the wall clock: the launcher notes the
@@ -297,6 +484,146 @@ mod tests {
             ..healthy()
         };
         assert_eq!(decide(&facts), Some((Outcome::Infeasible, reason)));
+        let stalled = RunFacts {
+            any_stalled: true,
+            ..facts.clone()
+        };
+        assert_eq!(decide(&stalled), None);
+        let reached = RunFacts {
+            goal_reached_s: Some(3.0),
+            ..facts
+        };
+        assert_eq!(decide(&reached).map(|(o, _)| o), Some(Outcome::GoalReached));
+    }
+
+    fn status(
+        robot: usize,
+        left: usize,
+        right: usize,
+        g: (f64, f64),
+        claimed: bool,
+    ) -> AgentStatus {
+        AgentStatus {
+            robot_id: robot as u32,
+            mode: if claimed {
+                Mode::MaintainClosure as u8
+            } else {
+                Mode::Enclose as u8
+            },
+            closure_claimed: u8::from(claimed),
+            inputs_valid: 1,
+            left_neighbour: left as i32,
+            right_neighbour: right as i32,
+            margin_left: -g.0,
+            margin_right: -g.1,
+            ..AgentStatus::ZERO
+        }
+    }
+
+    /// Three robots in Enclose: robot-0/robot-1 read G = `gap`, the other pairs overlap.
+    fn open_ring(gap: f64) -> Vec<Option<AgentStatus>> {
+        vec![
+            Some(status(0, 2, 1, (-0.2, gap), false)),
+            Some(status(1, 0, 2, (gap, -0.2), false)),
+            Some(status(2, 1, 0, (-0.2, -0.2), true)),
+        ]
+    }
+
+    #[test]
+    fn the_stuck_window_is_one_lap_of_the_slot_ring_at_the_closure_gain() {
+        let watch = StuckWatch::new(0.4, 0.2, -0.06, 0.02);
+        assert!((watch.window_s() - 2.0 * std::f64::consts::PI * 0.4 / 0.2).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_ring_whose_widest_gap_stops_shrinking_is_stuck_after_one_window_naming_the_pair() {
+        let mut watch = StuckWatch::new(0.4, 0.2, -0.06, 0.02);
+        let window = watch.window_s();
+        let running = [true; 3];
+        // Closing: the gap shrinks by 5 cm a second, then settles at -0.04 m from t = 4 s on.
+        let mut t = 0.0;
+        while t <= 4.0 + window + 0.5 {
+            let gap = (0.16 - 0.05 * t).max(-0.04);
+            watch.note(t, 2.0, &open_ring(gap), &running, false);
+            let verdict = watch.stuck(t);
+            if t <= 3.5 + window {
+                assert_eq!(verdict, None, "t = {t}");
+            }
+            t += 0.01;
+        }
+        let reason = watch
+            .stuck(t)
+            .expect("stuck one window after the last progress");
+        assert!(
+            reason.starts_with("stuck: no progress for 12.6 s"),
+            "{reason}"
+        );
+        assert!(
+            reason.contains("robot-0/robot-1, reads G = -0.040 m"),
+            "{reason}"
+        );
+        assert!(reason.contains("delta1 = -0.060 m"), "{reason}");
+    }
+
+    #[test]
+    fn a_closed_team_carrying_the_object_is_never_stuck_and_one_blocked_is() {
+        let mut watch = StuckWatch::new(0.4, 0.2, -0.06, 0.02);
+        let running = [true; 3];
+        let closed = vec![
+            Some(status(0, 2, 1, (-0.1, -0.1), true)),
+            Some(status(1, 0, 2, (-0.1, -0.1), true)),
+            Some(status(2, 1, 0, (-0.1, -0.1), true)),
+        ];
+        // Slowly (1 cm/s, half the hysteresis a second) but surely towards the goal.
+        let mut t = 0.0;
+        while t < 60.0 {
+            watch.note(t, 2.0 - 0.01 * t, &closed, &running, false);
+            assert_eq!(watch.stuck(t), None, "t = {t}");
+            t += 0.01;
+        }
+        // Against a wall: the object stays put.
+        let stop = t;
+        while t < stop + watch.window_s() + 0.1 {
+            watch.note(t, 1.4, &closed, &running, false);
+            t += 0.01;
+        }
+        let reason = watch.stuck(t).expect("blocked");
+        assert!(reason.starts_with("stuck: for 12.6 s"), "{reason}");
+        assert!(
+            reason.contains("came no closer than 1.40 m, closure claimed on 100% of that time"),
+            "{reason}"
+        );
+        assert!(reason.contains("blocks the transport"), "{reason}");
+    }
+
+    #[test]
+    fn a_loss_or_a_stalled_process_starts_the_stuck_window_again() {
+        let mut watch = StuckWatch::new(0.4, 0.2, -0.06, 0.02);
+        let window = watch.window_s();
+        watch.note(0.0, 2.0, &open_ring(0.0), &[true; 3], false);
+        watch.note(window, 2.0, &open_ring(0.0), &[true; 3], true);
+        assert_eq!(watch.stuck(window + 1.0), None);
+        let mut four = open_ring(0.0);
+        four.push(None);
+        watch.note(
+            2.0 * window - 0.5,
+            2.0,
+            &four,
+            &[true, true, true, false],
+            false,
+        );
+        assert_eq!(watch.stuck(2.0 * window), None);
+        assert!(watch.stuck(3.0 * window).is_some());
+    }
+
+    #[test]
+    fn a_stuck_team_ends_the_run_before_its_time_limit_unless_a_process_is_stalled() {
+        let reason = "stuck: no progress for 12.6 s".to_string();
+        let facts = RunFacts {
+            stuck: Some(reason.clone()),
+            ..healthy()
+        };
+        assert_eq!(decide(&facts), Some((Outcome::Stuck, reason)));
         let stalled = RunFacts {
             any_stalled: true,
             ..facts.clone()

@@ -42,6 +42,9 @@ pub enum Outcome {
     Aborted,
     /// The living robots cannot cage the object at the derived margins (closed-form test).
     Infeasible,
+    /// The team stopped getting anywhere: neither its widest pair's overlap nor the object's
+    /// distance to the goal improved for a derived window (`crate::outcome::StuckWatch`).
+    Stuck,
 }
 
 impl Outcome {
@@ -53,6 +56,7 @@ impl Outcome {
             Self::ClosureLost => "closure_lost",
             Self::Aborted => "aborted",
             Self::Infeasible => "infeasible",
+            Self::Stuck => "stuck",
         }
     }
 }
@@ -328,6 +332,7 @@ mod tests {
             Outcome::ClosureLost,
             Outcome::Aborted,
             Outcome::Infeasible,
+            Outcome::Stuck,
         ] {
             assert_eq!(
                 serde_json::to_value(outcome).unwrap(),

@@ -21,7 +21,7 @@ use crate::faults::{FaultSchedule, FaultSpec, Injection};
 use crate::group::{GroupPlan, agent_stats_path, running_agents, world_sim_stats_path};
 use crate::monitor::{Monitor, monitor_every};
 use crate::observation::{Look, Observation, RunEnd};
-use crate::outcome::{InfraDeath, ProgressGuard, RunFacts, decide};
+use crate::outcome::{InfraDeath, ProgressGuard, RunFacts, StuckWatch, decide};
 use crate::outputs::{print_summary, write_outputs};
 use crate::recording::{Recorder, RecordingSetup};
 use crate::report::{CPU_FILE, CpuTable, Outcome, ProcessCpuRow, ProcessEntry, Report, RunMode};
@@ -207,6 +207,8 @@ struct Live<'a> {
     /// out once at the start; the last count it was printed for.
     infeasible: Vec<Option<String>>,
     feasibility_told: Option<usize>,
+    /// Whether the team still gets anywhere (closing the cage or carrying the object).
+    stuck: StuckWatch,
 }
 
 impl<'a> Live<'a> {
@@ -265,6 +267,7 @@ impl<'a> Live<'a> {
                 .map(|n| resolved.infeasible_reason(n))
                 .collect(),
             feasibility_told: None,
+            stuck: StuckWatch::for_scenario(resolved),
         })
     }
 
@@ -326,6 +329,7 @@ impl<'a> Live<'a> {
         }
         let unexpected_death = self.handle_exits();
         self.tell_feasibility(&running);
+        self.watch_progress(&running);
         let outcome = decide(&self.facts(&running, unexpected_death));
         self.print_progress(&running);
         Ok(outcome)
@@ -445,6 +449,10 @@ impl<'a> Live<'a> {
         let agents_running = running.iter().filter(|r| **r).count();
         RunFacts {
             infeasible: self.infeasible.get(agents_running).cloned().flatten(),
+            stuck: self
+                .monitor
+                .latest_world()
+                .and_then(|w| self.stuck.stuck(w.sim_time_ns as f64 / 1e9)),
             goal_reached_s: self.monitor.goal_reached(),
             unexpected_death,
             infra_death,
@@ -459,6 +467,24 @@ impl<'a> Live<'a> {
                 .lockstep()
                 .then(|| self.progress.stalled(Instant::now())),
         }
+    }
+
+    /// Feeds the stuck watch what the monitor saw last (sim time, the object's distance to
+    /// the goal, the agents' statuses).
+    fn watch_progress(&mut self, running: &[bool]) {
+        let Some(w) = self.monitor.latest_world() else {
+            return;
+        };
+        let paused =
+            self.infra_dead.is_some() || self.supervisor.children().iter().any(|c| c.stalled);
+        let goal_m = (w.object_pose.position() - self.options.resolved.goal()).length();
+        self.stuck.note(
+            w.sim_time_ns as f64 / 1e9,
+            goal_m,
+            self.monitor.statuses(),
+            running,
+            paused,
+        );
     }
 
     /// A progress line when a loss makes the team infeasible (at the start and after every
