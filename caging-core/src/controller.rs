@@ -767,7 +767,12 @@ impl Controller {
         // and winding) is nearly satisfied; pairwise overlaps alone are not enough (robots
         // clustered on one side overlap pairwise but do not wind around the object).
         let winding_ok = report.winding_margin > c.angle_margin;
-        let nearly_closed = gl <= c.delta1 && gr <= c.delta1 && winding_ok;
+        // Only from inside the slot ring: the local test passes for the middle robots of a
+        // cluster far out (their own steps wind), and a robot that stops approaching there
+        // holds the ring out in a lobe it never leaves, since in the band nothing pulls it in.
+        let outside_ring =
+            (input.own.position - q).length() > (slot - q).length() + c.approach_tolerance;
+        let nearly_closed = gl <= c.delta1 && gr <= c.delta1 && winding_ok && !outside_ring;
         let far = (slot - input.own.position).length() > 2.0 * c.approach_tolerance;
         // Clustered: the overlaps hold but the chain does not wind (the winding of pairs that
         // do not overlap is meaningless, their witnesses are not in both C-obstacles).
