@@ -128,7 +128,8 @@ pub struct TrialResult {
     /// The report's outcome, "no_report" or "hung".
     pub outcome: String,
     pub reason: String,
-    /// `success`, or what the failure counts under: the outcome, or
+    /// `success`, or what the failure counts under: the outcome (`timeout`, `infeasible`,
+    /// `stuck`, `closure_lost`, `aborted`, ...), or
     /// `goal_reached_not_caged_throughout`, `goal_reached_with_soundness_violations`,
     /// `stalled` (lockstep's simulated time stood still: a process stopped answering),
     /// `no_report`, `hung`.
