@@ -590,7 +590,7 @@ mod tests {
         let reason = watch.stuck(t).expect("blocked");
         assert!(reason.starts_with("stuck: for 12.6 s"), "{reason}");
         assert!(
-            reason.contains("came no closer than 1.40 m, closure claimed on 100% of that time"),
+            reason.contains("the object is 1.40 m from the goal and came no closer than 1.42 m, closure claimed on 100% of that time"),
             "{reason}"
         );
         assert!(reason.contains("blocks the transport"), "{reason}");
