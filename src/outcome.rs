@@ -186,6 +186,8 @@ pub struct StuckWatch {
     since_s: f64,
     agents: Option<usize>,
     widest: Option<WidestPair>,
+    /// The robot whose chain winds least (its winding margin, rad), as last seen.
+    least_winding: Option<(usize, f64)>,
     goal_m: f64,
     /// Looks since the last progress, and those at which every running agent claimed closure.
     looks: u64,
@@ -207,6 +209,7 @@ impl StuckWatch {
             since_s: 0.0,
             agents: None,
             widest: None,
+            least_winding: None,
             goal_m: f64::INFINITY,
             looks: 0,
             claimed_looks: 0,
@@ -243,6 +246,7 @@ impl StuckWatch {
             self.since_s = now_s;
         }
         let mut widest: Option<WidestPair> = None;
+        let mut least_winding: Option<(usize, f64)> = None;
         let mut claims = agents > 0;
         for (i, status) in statuses.iter().enumerate() {
             if !running.get(i).copied().unwrap_or(false) {
@@ -256,6 +260,11 @@ impl StuckWatch {
             // A robot without a ring (SafeStop) tests no pair.
             if s.inputs_valid != 1 || s.mode == Mode::SafeStop as u8 {
                 continue;
+            }
+            if s.winding_margin.is_finite()
+                && least_winding.is_none_or(|(_, m)| s.winding_margin < m)
+            {
+                least_winding = Some((i, s.winding_margin));
             }
             for (margin, neighbour) in [
                 (s.margin_left, s.left_neighbour),
@@ -272,6 +281,9 @@ impl StuckWatch {
             }
         }
         self.goal_m = goal_distance_m;
+        if least_winding.is_some() {
+            self.least_winding = least_winding;
+        }
         let mut progress = false;
         if let Some(w) = widest {
             self.widest = Some(w);
@@ -316,14 +328,20 @@ impl StuckWatch {
             let pair = self.widest.map_or_else(
                 || "no robot tests a ring pair".to_string(),
                 |w| {
+                    let side = if w.g > self.delta1 { "above" } else { "within" };
                     format!(
                         "the widest pair, robot-{}/robot-{}, reads G = {:.3} m (best {:.3} m), \
-                         above the claim threshold delta1 = {:.3} m",
+                         {side} the claim threshold delta1 = {:.3} m",
                         w.robot, w.neighbour, w.g, self.best_gap, self.delta1
                     )
                 },
             );
-            format!("stuck: no progress for {window}: {pair}; {goal}, {claimed_text}")
+            let winding = self
+                .least_winding
+                .map_or_else(String::new, |(robot, margin)| {
+                    format!("; the least winding margin is robot-{robot}'s, {margin:.2} rad")
+                });
+            format!("stuck: no progress for {window}: {pair}{winding}; {goal}, {claimed_text}")
         })
     }
 }
@@ -562,7 +580,34 @@ mod tests {
             reason.contains("robot-0/robot-1, reads G = -0.040 m"),
             "{reason}"
         );
-        assert!(reason.contains("delta1 = -0.060 m"), "{reason}");
+        assert!(
+            reason.contains("above the claim threshold delta1 = -0.060 m"),
+            "{reason}"
+        );
+        assert!(
+            reason.contains("the least winding margin is robot-0's, 0.00 rad"),
+            "{reason}"
+        );
+    }
+
+    #[test]
+    fn a_stuck_ring_whose_pairs_all_overlap_says_so_and_names_the_least_winding() {
+        let mut watch = StuckWatch::new(0.4, 0.2, -0.06, 0.02);
+        let mut ring = open_ring(-0.1);
+        if let Some(s) = ring[1].as_mut() {
+            s.winding_margin = -0.31;
+        }
+        watch.note(0.0, 2.0, &ring, &[true; 3], false);
+        watch.note(13.0, 2.0, &ring, &[true; 3], false);
+        let reason = watch.stuck(13.0).expect("stuck");
+        assert!(
+            reason.contains("reads G = -0.100 m (best -0.100 m), within the claim threshold"),
+            "{reason}"
+        );
+        assert!(
+            reason.contains("the least winding margin is robot-1's, -0.31 rad"),
+            "{reason}"
+        );
     }
 
     #[test]
