@@ -405,33 +405,77 @@ impl<T: Sample> Subscriber<T> {
             // Copy out of shared memory first, so what is validated is what is used.
             let value: T = *sample;
             drop(sample);
-            match value.validate(&self.limits) {
-                Ok(()) => {
-                    self.accepted += 1;
-                    return Ok(Some(value));
-                }
-                Err(rejection) => {
-                    self.rejected += 1;
-                    self.last_rejection = Some(rejection);
-                }
+            if self.check(&value) {
+                return Ok(Some(value));
             }
         }
         Ok(None)
     }
 
-    /// Zero-copy: drains everything received, validates each sample in place in shared memory,
-    /// and calls `f` on the newest valid one where it lies (older ones are released at once).
-    /// Returns what `f` returned, or `None` when nothing valid arrived. `f` should read only
-    /// what it needs: that is the copy this saves over [`Subscriber::latest`].
+    /// Copies the oldest valid sample not yet taken into `slot`, where the consumer keeps it,
+    /// and validates it there: one copy, and what was checked is what is used whatever the
+    /// publisher does. True when `slot` holds a valid sample; false when none is left (a
+    /// rejected sample may then have been left in `slot`, counted, never to be used).
+    pub fn next_into(&mut self, slot: &mut T) -> Result<bool, ReceiveError> {
+        let topic = self.topic;
+        while let Some(sample) = self
+            .inner
+            .receive()
+            .map_err(|source| ReceiveError { topic, source })?
+        {
+            *slot = *sample;
+            drop(sample);
+            if self.check(slot) {
+                return Ok(true);
+            }
+        }
+        Ok(false)
+    }
+
+    /// Counts a sample as accepted or rejected; true when it may be handed out.
+    fn check(&mut self, value: &T) -> bool {
+        match value.validate(&self.limits) {
+            Ok(()) => {
+                self.accepted += 1;
+                true
+            }
+            Err(rejection) => {
+                self.rejected += 1;
+                self.last_rejection = Some(rejection);
+                false
+            }
+        }
+    }
+
+    /// Zero-copy: the oldest valid sample not yet taken, validated where it lies in shared
+    /// memory and lent as a [`Received`] view (invalid ones before it are counted and
+    /// released). Nothing is copied: the consumer reads the fields it needs through the view.
+    /// The view borrows the subscriber, so a loop cannot hoard samples past its cycle; the
+    /// sample goes back to the publisher when the view is dropped.
     ///
-    /// What is validated is what `f` reads as long as nobody writes the sample after it was
-    /// sent: iceoryx2's `send` consumes the publisher's only handle to it, so safe Rust cannot,
-    /// and the subscriber maps the data read-only. A process writing the segment by other
-    /// means could change a field between the check and the read; the samples hold only
-    /// integers, floats and `u8` flags (no invalid bit patterns), and every reader indexes with
-    /// checked access, so the worst it gets is a wrong value, never a panic. A consumer that
-    /// must not see even that uses [`Subscriber::latest`] (copy, then validate the copy).
-    pub fn latest_with<R>(&mut self, f: impl FnOnce(&T) -> R) -> Result<Option<R>, ReceiveError> {
+    /// What is validated is what the view reads as long as nobody writes the sample after it
+    /// was sent (see [`Received`] for why safe Rust cannot, and what a process that writes
+    /// the segment by other means can still do).
+    pub fn next_in_place(&mut self) -> Result<Option<Received<'_, T>>, ReceiveError> {
+        let topic = self.topic;
+        while let Some(sample) = self
+            .inner
+            .receive()
+            .map_err(|source| ReceiveError { topic, source })?
+        {
+            if self.check(sample.payload()) {
+                return Ok(Some(Received {
+                    sample,
+                    _subscriber: core::marker::PhantomData,
+                }));
+            }
+        }
+        Ok(None)
+    }
+
+    /// Zero-copy: drains everything received, validates each sample in place, and lends the
+    /// newest valid one as a [`Received`] view (older ones are released at once).
+    pub fn latest_in_place(&mut self) -> Result<Option<Received<'_, T>>, ReceiveError> {
         let topic = self.topic;
         let mut newest = None;
         while let Some(sample) = self
@@ -439,18 +483,21 @@ impl<T: Sample> Subscriber<T> {
             .receive()
             .map_err(|source| ReceiveError { topic, source })?
         {
-            match sample.payload().validate(&self.limits) {
-                Ok(()) => {
-                    self.accepted += 1;
-                    newest = Some(sample);
-                }
-                Err(rejection) => {
-                    self.rejected += 1;
-                    self.last_rejection = Some(rejection);
-                }
+            if self.check(sample.payload()) {
+                newest = Some(sample);
             }
         }
-        Ok(newest.map(|sample| f(sample.payload())))
+        Ok(newest.map(|sample| Received {
+            sample,
+            _subscriber: core::marker::PhantomData,
+        }))
+    }
+
+    /// Zero-copy: calls `f` on the newest valid sample where it lies ([`Self::latest_in_place`]).
+    /// Returns what `f` returned, or `None` when nothing valid arrived. `f` should read only
+    /// what it needs: that is the copy this saves over [`Subscriber::latest`].
+    pub fn latest_with<R>(&mut self, f: impl FnOnce(&T) -> R) -> Result<Option<R>, ReceiveError> {
+        Ok(self.latest_in_place()?.map(|view| f(&view)))
     }
 
     /// The topic this subscriber receives.
@@ -458,11 +505,26 @@ impl<T: Sample> Subscriber<T> {
         self.topic
     }
 
-    /// The newest valid sample received since the last call, if any.
+    /// The newest valid sample received since the last call, if any, copied out of shared
+    /// memory and checked again as a copy, so what is checked is what is used whatever the
+    /// publisher does. Every sample is validated where it lies to be counted; older ones are
+    /// released uncopied, so only the newest valid one is copied.
     pub fn latest(&mut self) -> Result<Option<T>, ReceiveError> {
-        let mut newest = None;
-        self.for_each(|value| newest = Some(*value))?;
-        Ok(newest)
+        let Some(view) = self.latest_in_place()? else {
+            return Ok(None);
+        };
+        let value: T = *view;
+        drop(view);
+        match value.validate(&self.limits) {
+            Ok(()) => Ok(Some(value)),
+            Err(rejection) => {
+                // Written after it was checked in place: it was never valid to use.
+                self.accepted -= 1;
+                self.rejected += 1;
+                self.last_rejection = Some(rejection);
+                Ok(None)
+            }
+        }
     }
 
     pub fn accepted(&self) -> u64 {
@@ -476,5 +538,42 @@ impl<T: Sample> Subscriber<T> {
 
     pub fn last_rejection(&self) -> Option<Rejection> {
         self.last_rejection
+    }
+}
+
+/// A valid sample lent in place from shared memory by [`Subscriber::next_in_place`] or
+/// [`Subscriber::latest_in_place`]: it derefs to the sample, and releases it to the publisher
+/// when dropped.
+///
+/// # A publisher that keeps writing after `send`
+/// The copying receive ([`Subscriber::next`], [`Subscriber::latest`]) copies a sample before
+/// checking it, so what was checked is what is used whatever the publisher does. A view reads
+/// shared memory after the check. That is the same only while nobody writes the sample after
+/// sending it: iceoryx2's `send` consumes the publisher's only handle to the loan, so safe
+/// Rust cannot, and the subscriber maps the data segment read-only. A process that writes the
+/// segment by other means (unsafe code, another mapping) can change a field between the check
+/// and the read. The samples hold only integers, floats and `u8` flags (no invalid bit
+/// pattern) and readers index with checked access, so the worst it gets is a wrong value,
+/// never undefined behaviour or a panic. A consumer that must not see even that uses the
+/// copying receive.
+pub struct Received<'a, T: Sample> {
+    sample: iceoryx2::sample::Sample<ipc::Service, T, ()>,
+    // Lent by the subscriber: it cannot receive (or be dropped) while the view is held.
+    _subscriber: core::marker::PhantomData<&'a mut Subscriber<T>>,
+}
+
+impl<T: Sample> core::ops::Deref for Received<'_, T> {
+    type Target = T;
+
+    fn deref(&self) -> &T {
+        self.sample.payload()
+    }
+}
+
+impl<T: Sample> Debug for Received<'_, T> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_tuple("Received")
+            .field(self.sample.payload())
+            .finish()
     }
 }

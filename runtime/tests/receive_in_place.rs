@@ -1,0 +1,94 @@
+//! Receiving in place: `Subscriber::next_in_place` and `latest_in_place` lend validated
+//! samples where they lie in shared memory; invalid ones are counted and never lent; the
+//! copying `latest` still returns the newest valid sample.
+
+use caging_runtime::{Limits, Publisher, RunNamespace, Subscriber, Topic, WorldState, create_node};
+
+fn state(tick: u64) -> WorldState {
+    let mut w = WorldState::ZERO;
+    w.robot_count = 3;
+    w.tick = tick;
+    w.robots[1].pose.x = tick as f64;
+    w
+}
+
+fn corrupt(tick: u64) -> WorldState {
+    let mut w = state(tick);
+    w.robots[2].pose.y = f64::NAN;
+    w
+}
+
+/// Runs `body` with a publisher and a subscriber on WorldState in a fresh run, then checks
+/// that the run leaves nothing in /dev/shm.
+fn with_ports(body: impl FnOnce(&Publisher<WorldState>, &mut Subscriber<WorldState>)) {
+    let namespace = RunNamespace::new(&RunNamespace::generate_run_id()).unwrap();
+    {
+        let node = create_node(&namespace, "receive-in-place").unwrap();
+        let publisher =
+            Publisher::<WorldState>::create(&node, &namespace, Topic::WorldState).unwrap();
+        let mut subscriber = Subscriber::<WorldState>::create(
+            &node,
+            &namespace,
+            Topic::WorldState,
+            Limits::for_robots(3),
+        )
+        .unwrap();
+        body(&publisher, &mut subscriber);
+    }
+    caging_runtime::liveliness::remove_run(&namespace).unwrap();
+    assert!(caging_runtime::liveliness::shm_entries(&namespace).is_empty());
+}
+
+#[test]
+fn next_in_place_lends_valid_samples_oldest_first_and_skips_corrupt_ones() {
+    with_ports(|publisher, subscriber| {
+        for w in [state(1), corrupt(2), state(3), corrupt(4)] {
+            publisher.publish(&w).unwrap();
+        }
+        let first = subscriber
+            .next_in_place()
+            .unwrap()
+            .expect("tick 1 is valid");
+        assert_eq!(*first, state(1));
+        drop(first);
+        let second = subscriber
+            .next_in_place()
+            .unwrap()
+            .expect("tick 3 is valid");
+        assert_eq!((second.tick, second.robots[1].pose.x), (3, 3.0));
+        drop(second);
+        assert!(subscriber.next_in_place().unwrap().is_none());
+        assert_eq!((subscriber.accepted(), subscriber.rejected()), (2, 2));
+    });
+}
+
+#[test]
+fn latest_in_place_lends_the_newest_valid_sample_and_releases_the_rest() {
+    with_ports(|publisher, subscriber| {
+        // Many rounds: samples released by the views must come back to the publisher, or its
+        // loans run out.
+        for round in 0..50u64 {
+            let base = 10 * round;
+            for w in [state(base + 1), state(base + 2), corrupt(base + 3)] {
+                publisher.publish(&w).unwrap();
+            }
+            let newest = subscriber.latest_in_place().unwrap().expect("a valid one");
+            assert_eq!(newest.tick, base + 2, "round {round}");
+            drop(newest);
+            assert!(subscriber.latest_in_place().unwrap().is_none());
+        }
+        assert_eq!((subscriber.accepted(), subscriber.rejected()), (100, 50));
+    });
+}
+
+#[test]
+fn latest_copies_the_newest_valid_sample_even_when_a_corrupt_one_follows_it() {
+    with_ports(|publisher, subscriber| {
+        for w in [state(7), state(8), corrupt(9)] {
+            publisher.publish(&w).unwrap();
+        }
+        assert_eq!(subscriber.latest().unwrap(), Some(state(8)));
+        assert_eq!((subscriber.accepted(), subscriber.rejected()), (2, 1));
+        assert_eq!(subscriber.latest().unwrap(), None);
+    });
+}
