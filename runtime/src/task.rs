@@ -103,6 +103,19 @@ pub trait TaskPorts<T: Task> {
     /// May adjust the outputs on their way out (stamps, injected faults).
     fn send(&mut self, cx: &CycleContext, output: &mut T::Output) -> Result<(), PublishError>;
 
+    /// What [`Wired`] calls to publish: by default [`TaskPorts::send`] of the output the task
+    /// built. Ports that publish in place override it and write the sample into the
+    /// shared-memory loan straight from the task's own state (world-sim fills its WorldState
+    /// from the physics this way), so no value is built in the output first and copied in.
+    fn send_from(
+        &mut self,
+        cx: &CycleContext,
+        _task: &T,
+        output: &mut T::Output,
+    ) -> Result<(), PublishError> {
+        self.send(cx, output)
+    }
+
     /// For a lockstep follower whose trigger is its own input (vision-stub: the tick's
     /// WorldState): takes the next input, holds it for the next [`TaskPorts::receive`], and
     /// says which tick it is. Reading the trigger and the input from one subscriber is what
@@ -142,7 +155,7 @@ impl<T: Task, P: TaskPorts<T>> Wired<T, P> {
     /// Receive, process, publish: one whole cycle.
     pub fn step(&mut self, cx: &CycleContext) -> Result<(), StepError> {
         self.advance(cx)?;
-        self.ports.send(cx, &mut self.output)?;
+        self.send(cx)?;
         Ok(())
     }
 
@@ -155,6 +168,6 @@ impl<T: Task, P: TaskPorts<T>> Wired<T, P> {
 
     /// Publishes the current output.
     pub fn send(&mut self, cx: &CycleContext) -> Result<(), PublishError> {
-        self.ports.send(cx, &mut self.output)
+        self.ports.send_from(cx, &self.task, &mut self.output)
     }
 }

@@ -1,6 +1,8 @@
 //! The realtime driver runs a task allocating nothing of its own per cycle: counted on the
 //! loop thread, from one process step to another 1000 cycles later, so wake-up, receive,
-//! process, publish, loop timing and telemetry are all inside the window.
+//! process, publish, loop timing and telemetry are all inside the window. The ports receive
+//! and publish in place (`Subscriber::next_in_place`, `TaskPorts::send_from` with
+//! `Publisher::publish_with`); triggered_driver_allocations.rs covers the copying ports.
 //!
 //! A file of its own with a single test: nothing else runs in the process while it counts
 //! ([`caging_runtime::alloc_count`], on the loop thread only).
@@ -36,17 +38,37 @@ impl TaskPorts<EchoTask> for EchoPorts {
         _cx: &CycleContext,
         input: &mut Option<WorldState>,
     ) -> Result<(), ReceiveError> {
-        *input = self.subscriber.latest()?;
+        *input = None;
+        while let Some(view) = self.subscriber.next_in_place()? {
+            // Only the field the task reads leaves shared memory.
+            let mut state = WorldState::ZERO;
+            state.tick = view.tick;
+            *input = Some(state);
+        }
         self.received += u64::from(input.is_some());
         Ok(())
     }
 
     fn send(&mut self, cx: &CycleContext, out: &mut WorldState) -> Result<(), PublishError> {
         out.truth_stamp_ns = cx.stamp_ns();
+        self.publisher.publish(out)
+    }
+
+    fn send_from(
+        &mut self,
+        cx: &CycleContext,
+        _task: &EchoTask,
+        out: &mut WorldState,
+    ) -> Result<(), PublishError> {
         if is_counting() {
             self.publishes_counted += 1;
         }
-        self.publisher.publish(out)
+        self.publisher.publish_with(|loan| {
+            loan.robot_count = out.robot_count;
+            loan.tick = out.tick;
+            loan.sim_time_ns = out.sim_time_ns;
+            loan.truth_stamp_ns = cx.stamp_ns();
+        })
     }
 }
 

@@ -2,7 +2,8 @@
 //! realtime driver or, as the lockstep leader, by the lockstep driver.
 //!
 //! Per cycle: mark the robots whose agents are dead or lost, apply the newest valid Control of
-//! every robot, step the physics by one dt, fill the WorldState that the ports publish. The
+//! every robot, step the physics by one dt; the ports then fill the WorldState in place, in
+//! the shared-memory loan they publish, straight from the physics. The
 //! step allocates nothing, locks nothing and does no I/O: the dead-node scan runs on its own
 //! thread, cycle records go to the driver's telemetry thread.
 
@@ -85,7 +86,9 @@ impl Task for WorldTask {
     type Input = Controls;
     type Output = WorldState;
 
-    fn process(&mut self, cx: &CycleContext, input: &Controls, state: &mut WorldState) {
+    /// Steps the physics. The WorldState is not built here: [`WorldPorts`] fills it from the
+    /// world in the loan it publishes ([`TaskPorts::send_from`]), so `_state` is unused.
+    fn process(&mut self, cx: &CycleContext, input: &Controls, _state: &mut WorldState) {
         self.mark_lost(cx);
         for (i, cmd) in input.latest.iter().enumerate() {
             let Some(cmd) = cmd else { continue };
@@ -102,13 +105,11 @@ impl Task for WorldTask {
             }
         }
         self.world.step();
-        self.world.fill_state(state);
     }
 
-    /// Tick 0, the state before any step.
-    fn first_output(&mut self, cx: &CycleContext, state: &mut WorldState) -> bool {
+    /// Tick 0, the state before any step (filled in place by the ports, as every tick is).
+    fn first_output(&mut self, cx: &CycleContext, _state: &mut WorldState) -> bool {
         self.mark_lost(cx);
-        self.world.fill_state(state);
         true
     }
 }
@@ -172,6 +173,17 @@ impl WorldPorts {
     }
 }
 
+impl WorldPorts {
+    /// Counts a failed publish, or wakes who waits on a WorldState.
+    fn count_publish(&mut self, outcome: Result<(), PublishError>, tick: u64) {
+        if outcome.is_err() {
+            self.publish_errors += 1;
+        } else if let Some(wakes) = &mut self.wakes {
+            wakes.published(tick);
+        }
+    }
+}
+
 impl TaskPorts<WorldTask> for WorldPorts {
     /// A broken Control connection is counted, not fatal: that robot just gets no command.
     fn receive(&mut self, _cx: &CycleContext, input: &mut Controls) -> Result<(), ReceiveError> {
@@ -184,15 +196,29 @@ impl TaskPorts<WorldTask> for WorldPorts {
         Ok(())
     }
 
-    /// Stamps the state (realtime: the clock now; lockstep: the tick's simulated time) and
-    /// publishes it; a failed publish is counted, the next tick supersedes it.
+    /// Stamps a state built elsewhere (realtime: the clock now; lockstep: the tick's
+    /// simulated time) and publishes a copy of it; a failed publish is counted, the next tick
+    /// supersedes it. The drivers publish with [`TaskPorts::send_from`] instead.
     fn send(&mut self, cx: &CycleContext, state: &mut WorldState) -> Result<(), PublishError> {
         state.truth_stamp_ns = cx.stamp_ns();
-        if self.world_state.publish(state).is_err() {
-            self.publish_errors += 1;
-        } else if let Some(wakes) = &mut self.wakes {
-            wakes.published(state.tick);
-        }
+        let published = self.world_state.publish(state);
+        self.count_publish(published, state.tick);
+        Ok(())
+    }
+
+    /// Publishes in place: the WorldState is filled from the physics where it lies in the
+    /// loaned sample, then stamped, so the stamp is taken after the fill, just before `send`.
+    fn send_from(
+        &mut self,
+        cx: &CycleContext,
+        task: &WorldTask,
+        _state: &mut WorldState,
+    ) -> Result<(), PublishError> {
+        let published = self.world_state.publish_with(|loan| {
+            task.world.fill_state(loan);
+            loan.truth_stamp_ns = cx.stamp_ns();
+        });
+        self.count_publish(published, task.world.tick());
         Ok(())
     }
 }
