@@ -46,6 +46,20 @@ impl Truths {
         self.len = 0;
     }
 
+    /// Receives the oldest valid WorldState straight into the next free slot (one copy out
+    /// of shared memory); false when nothing valid is left or the slots are full.
+    pub fn receive_from(
+        &mut self,
+        world: &mut Subscriber<WorldState>,
+    ) -> Result<bool, ReceiveError> {
+        let Some(slot) = self.states.get_mut(self.len) else {
+            return Ok(false);
+        };
+        let taken = world.next_into(slot)?;
+        self.len += usize::from(taken);
+        Ok(taken)
+    }
+
     /// Appends `state`; false (and nothing stored) when full.
     pub fn push(&mut self, state: &WorldState) -> bool {
         let Some(slot) = self.states.get_mut(self.len) else {
@@ -129,12 +143,7 @@ impl TaskPorts<VisionTask> for VisionPorts {
             input.push(&state);
             return Ok(());
         }
-        while !input.is_full() {
-            let Some(state) = self.world.next()? else {
-                break;
-            };
-            input.push(&state);
-        }
+        while input.receive_from(&mut self.world)? {}
         Ok(())
     }
 
