@@ -44,8 +44,12 @@ const UDP_MAX: usize = 65_507;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Transport {
-    /// This runtime's typed ports (`caging_runtime::{Publisher, Subscriber}`).
+    /// This runtime's typed ports (`caging_runtime::{Publisher, Subscriber}`); the receiver
+    /// validates the sample in place and reads it through the lent view.
     Ours,
+    /// Our ports with the copying receive the process loops use (`Subscriber::latest`: copy
+    /// out of shared memory, then validate the copy).
+    OursCopy,
     /// iceoryx2 used directly, with the same QoS.
     Iceoryx2,
     Uds,
@@ -58,6 +62,7 @@ impl Transport {
     fn name(self) -> &'static str {
         match self {
             Transport::Ours => "ours",
+            Transport::OursCopy => "ours-copy",
             Transport::Iceoryx2 => "iceoryx2",
             Transport::Uds => "uds",
             Transport::Udp => "udp",
@@ -328,6 +333,8 @@ enum OursSub {
 
 struct OursEnd {
     _node: IpcNode,
+    /// The peer receives with the copying `latest()` instead of the in-place view.
+    copy: bool,
     ping_pub: Option<OursPing>,
     ping_sub: Option<OursSub>,
     pong_pub: Option<Publisher<Control>>,
@@ -340,7 +347,13 @@ fn limits() -> Limits {
 }
 
 impl OursEnd {
-    fn open(ns: &RunNamespace, payload: Payload, mode: Mode, peer: bool) -> anyhow::Result<Self> {
+    fn open(
+        ns: &RunNamespace,
+        payload: Payload,
+        mode: Mode,
+        peer: bool,
+        copy: bool,
+    ) -> anyhow::Result<Self> {
         let node = create_node(ns, if peer { "bench-peer" } else { "bench" })?;
         let ping_topic = match payload {
             Payload::WorldState => Topic::WorldState,
@@ -348,6 +361,7 @@ impl OursEnd {
         };
         let pong_topic = Topic::Control(1);
         let mut end = OursEnd {
+            copy,
             ping_pub: None,
             ping_sub: None,
             pong_pub: None,
@@ -411,13 +425,18 @@ impl Pinger for OursEnd {
 impl Echo for OursEnd {
     fn next_ping(&mut self) -> anyhow::Result<Option<(u64, u64)>> {
         let sub = self.ping_sub.as_mut().expect("peer side");
+        let copy = self.copy;
         iox_receive(self.wake.as_ref(), PEER_IDLE, || {
-            let got = match sub {
-                // Validated in place, only the field read is copied (what raw iceoryx2 does).
-                OursSub::World(s) => s.latest_with(|w| w.tick)?,
-                OursSub::Control(s) => s.latest_with(|c| c.sequence)?,
-            };
-            Ok(got.map(|seq| (seq, monotonic_ns())))
+            // The receive time is taken once the consumer holds the validated sample, as raw
+            // iceoryx2's is taken once it holds the sample: in place, while the view is held.
+            Ok(match (&mut *sub, copy) {
+                (OursSub::World(s), false) => s.next_in_place()?.map(|w| (w.tick, monotonic_ns())),
+                (OursSub::Control(s), false) => {
+                    s.next_in_place()?.map(|c| (c.sequence, monotonic_ns()))
+                }
+                (OursSub::World(s), true) => s.latest()?.map(|w| (w.tick, monotonic_ns())),
+                (OursSub::Control(s), true) => s.latest()?.map(|c| (c.sequence, monotonic_ns())),
+            })
         })
     }
 
@@ -859,9 +878,10 @@ pub fn peer_main(args: PeerArgs) -> std::process::ExitCode {
 fn peer(args: &PeerArgs) -> anyhow::Result<()> {
     let payload = Payload::parse(&args.payload)?;
     match args.transport {
-        Transport::Ours => {
+        Transport::Ours | Transport::OursCopy => {
             let ns = RunNamespace::new(&args.endpoint)?;
-            let mut end = OursEnd::open(&ns, payload, args.mode, true)?;
+            let copy = args.transport == Transport::OursCopy;
+            let mut end = OursEnd::open(&ns, payload, args.mode, true, copy)?;
             ready("")?;
             serve(&mut end)
         }
@@ -1034,7 +1054,13 @@ fn run_iox(
     let ns = RunNamespace::new(&RunNamespace::generate_run_id())?;
     let outcome = (|| {
         let mut end: Box<dyn Pinger> = match transport {
-            Transport::Ours => Box::new(OursEnd::open(&ns, payload, mode, false)?),
+            Transport::Ours | Transport::OursCopy => Box::new(OursEnd::open(
+                &ns,
+                payload,
+                mode,
+                false,
+                transport == Transport::OursCopy,
+            )?),
             _ => Box::new(RawEnd::open(&ns, payload, mode, false)?),
         };
         let peer = Peer::spawn(transport, mode, payload, ns.run_id())?;
@@ -1168,6 +1194,7 @@ pub fn run_all(samples: u64) -> anyhow::Result<Vec<TransportResult>> {
     let mut out = Vec::new();
     for transport in [
         Transport::Ours,
+        Transport::OursCopy,
         Transport::Iceoryx2,
         Transport::Uds,
         Transport::Udp,
@@ -1175,7 +1202,8 @@ pub fn run_all(samples: u64) -> anyhow::Result<Vec<TransportResult>> {
     ] {
         for mode in [Mode::Poll, Mode::Wait] {
             for &payload in &sweep {
-                if transport == Transport::Ours && matches!(payload, Payload::Bytes(_)) {
+                let ours = matches!(transport, Transport::Ours | Transport::OursCopy);
+                if ours && matches!(payload, Payload::Bytes(_)) {
                     // Our ports carry only the fixed sample types; the sweep is raw iceoryx2.
                     continue;
                 }
@@ -1186,7 +1214,7 @@ pub fn run_all(samples: u64) -> anyhow::Result<Vec<TransportResult>> {
                     samples
                 };
                 let measured = match transport {
-                    Transport::Ours | Transport::Iceoryx2 => {
+                    Transport::Ours | Transport::OursCopy | Transport::Iceoryx2 => {
                         run_iox(transport, mode, payload, n).map(Some)
                     }
                     Transport::Uds => run_uds(mode, payload, n).map(Some),
@@ -1237,6 +1265,21 @@ pub fn ratios(results: &[TransportResult]) -> Vec<super::Ratio> {
                         what: format!("{payload} {mode}: ours / {other}"),
                         ratio: ours / o,
                     });
+                }
+            }
+            // The copying receive against raw, and against the in-place one: what the copy
+            // costs.
+            if let Some(copy) = find("ours-copy", mode, payload) {
+                for (other, value) in [
+                    ("iceoryx2", find("iceoryx2", mode, payload)),
+                    ("ours", Some(ours)),
+                ] {
+                    if let Some(o) = value.filter(|o| *o > 0.0) {
+                        out.push(super::Ratio {
+                            what: format!("{payload} {mode}: ours-copy / {other}"),
+                            ratio: copy / o,
+                        });
+                    }
                 }
             }
         }
