@@ -1,6 +1,8 @@
 //! Fault injection options (`--kill`, `--stall`, `--corrupt`, `--chaos`) and their schedule
 //! (docs/architecture.md, section 5).
 
+use std::time::Duration;
+
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -285,6 +287,18 @@ impl FaultSchedule {
     pub fn is_empty(&self) -> bool {
         self.pending.is_empty()
     }
+
+    /// Until when (monotonic ns) a launcher turn taken at `now_ns`, run time `elapsed_s`, may
+    /// wait: `longest` from now, or earlier when the next injection is due sooner, so a fault
+    /// is injected at its time rather than at the next wake-up that happens to come.
+    pub fn wait_deadline_ns(&self, now_ns: u64, elapsed_s: f64, longest: Duration) -> u64 {
+        let longest_ns = now_ns.saturating_add(longest.as_nanos() as u64);
+        let Some(next) = self.pending.front() else {
+            return longest_ns;
+        };
+        let due_in_ns = ((next.at_s - elapsed_s).max(0.0) * 1e9).round() as u64;
+        longest_ns.min(now_ns.saturating_add(due_in_ns))
+    }
 }
 
 #[cfg(test)]
@@ -366,6 +380,37 @@ mod tests {
         assert_eq!(Injection::Resume.signal(), Some(libc::SIGCONT));
         assert!(!Injection::Resume.starts_fault());
         assert!(Injection::Watch.starts_fault() && Injection::Watch.signal().is_none());
+    }
+
+    #[test]
+    fn a_turn_waits_no_longer_than_until_the_next_injection_is_due() {
+        let longest = Duration::from_millis(20);
+        let faults = [spec(FaultKind::Stall, "robot-1", 10.0, Some(1.5))];
+        let mut schedule = FaultSchedule::new(&faults);
+        let now = 1_000_000_000;
+        // Far from the fault: the supervision period bounds the wait.
+        assert_eq!(
+            schedule.wait_deadline_ns(now, 5.0, longest),
+            now + 20_000_000
+        );
+        // 3 ms before the stop: the wait ends at its time.
+        assert_eq!(
+            schedule.wait_deadline_ns(now, 9.997, longest),
+            now + 3_000_000
+        );
+        // Overdue: no wait.
+        assert_eq!(schedule.wait_deadline_ns(now, 10.5, longest), now);
+        assert_eq!(drain(&mut schedule, 10.5), [(0, Injection::Stop)]);
+        // Then the resume, 1.5 s later, bounds the wait.
+        assert_eq!(
+            schedule.wait_deadline_ns(now, 11.495, longest),
+            now + 5_000_000
+        );
+        assert_eq!(drain(&mut schedule, 11.5), [(0, Injection::Resume)]);
+        assert_eq!(
+            schedule.wait_deadline_ns(now, 11.5, longest),
+            now + 20_000_000
+        );
     }
 
     #[test]
