@@ -286,9 +286,12 @@ impl<'a> Live<'a> {
             // Lockstep keeps its short slice: the gate's answer paces the whole group.
             (Some(follower), _) => follower.poll(LOCKSTEP_POLL)?,
             (None, Some(wake)) => {
-                // A fault due meanwhile waits for the next monitored tick (10 ms at most while
-                // world-sim runs): faults are taken at turns, as before.
-                wake.wait_until(monotonic_ns() + SUPERVISE_EVERY.as_nanos() as u64)?;
+                // A fault due before the next monitored tick ends the wait at its time.
+                let elapsed_s = self.start.elapsed().as_secs_f64();
+                let deadline =
+                    self.schedule
+                        .wait_deadline_ns(monotonic_ns(), elapsed_s, SUPERVISE_EVERY);
+                wake.wait_until(deadline)?;
                 None
             }
             (None, None) => {
@@ -489,7 +492,10 @@ impl<'a> Live<'a> {
     /// the outputs.
     fn finish(mut self, outcome: Outcome, reason: String) -> anyhow::Result<Report> {
         let options = self.options;
+        // Each phase of the end is timed: the run's end is measured from the goal to exit.
+        let ending = Instant::now();
         self.supervisor.stop_all(Duration::from_secs(3));
+        let stopped = ending.elapsed();
         drop(self.ports);
         let _ = liveliness::remove_run(&self.namespace);
         let leftover_shm = liveliness::shm_entries(&self.namespace)
@@ -531,11 +537,22 @@ impl<'a> Live<'a> {
         };
         self.monitor.observe(&end_observation);
         self.recorder.observe(&end_observation)?;
+        let gathered = ending.elapsed();
         self.recorder.finish()?;
+        let recorded = ending.elapsed();
         let report = self
             .monitor
             .report(&options.resolved, &end, &agents, world_sim)?;
+        let reported = ending.elapsed();
         write_outputs(out, &options.resolved, &report, self.monitor.trace())?;
+        tracing::info!(
+            stop_group_ms = stopped.as_millis() as u64,
+            gather_stats_ms = (gathered - stopped).as_millis() as u64,
+            close_recording_ms = (recorded - gathered).as_millis() as u64,
+            report_ms = (reported - recorded).as_millis() as u64,
+            write_outputs_ms = (ending.elapsed() - reported).as_millis() as u64,
+            "the run's end"
+        );
         Ok(report)
     }
 }
