@@ -64,6 +64,15 @@ impl RtConfig {
         }
     }
 
+    /// The realtime group's pipeline under SCHED_FIFO: when the agents run at
+    /// `agents_priority`, a stage they wait on runs `levels` above it (world-sim 2, vision-stub
+    /// 1), so a burst of agent cycles never holds back the ticks and frames that trigger them.
+    /// `None` (agents on the normal scheduler) leaves this loop on it too.
+    pub fn with_fifo_above(mut self, agents_priority: Option<i32>, levels: i32) -> Self {
+        self.fifo_priority = agents_priority.map(|p| (p + levels).clamp(1, 99));
+        self
+    }
+
     fn slack(&self) -> Duration {
         self.wake_slack
             .unwrap_or_else(|| self.period.saturating_sub(self.budget))
@@ -466,10 +475,16 @@ fn apply_scheduling(config: &RtConfig) -> Result<(), RtError> {
         };
         // SAFETY: sched_setscheduler reads the sched_param we own; pid 0 is this thread.
         if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
-            return Err(RtError::FifoPriority {
-                priority,
-                source: std::io::Error::last_os_error(),
-            });
+            let source = std::io::Error::last_os_error();
+            // Not permitted (no CAP_SYS_NICE, no rtprio limit): the loop still runs, on the
+            // normal scheduler, and says so. Anything else (a bad priority) is an error.
+            if source.raw_os_error() != Some(libc::EPERM) {
+                return Err(RtError::FifoPriority { priority, source });
+            }
+            tracing::warn!(
+                "{}; the loop runs on the normal scheduler",
+                RtError::FifoPriority { priority, source }
+            );
         }
     }
     Ok(())
@@ -500,6 +515,17 @@ mod tests {
 
     fn ms(v: u64) -> Duration {
         Duration::from_millis(v)
+    }
+
+    #[test]
+    fn the_stages_agents_wait_on_run_above_them_only_when_the_agents_run_fifo() {
+        let base = RtConfig::new(ms(1), Duration::from_micros(500));
+        assert_eq!(base.clone().with_fifo_above(None, 2).fifo_priority, None);
+        assert_eq!(
+            base.clone().with_fifo_above(Some(20), 2).fifo_priority,
+            Some(22)
+        );
+        assert_eq!(base.with_fifo_above(Some(98), 2).fifo_priority, Some(99));
     }
 
     #[test]

@@ -265,6 +265,8 @@ pub fn run(
     if !lockstep {
         rt.wake_slack = Some(period * 3);
     }
+    // Above the agents it triggers when they run SCHED_FIFO (world-sim is above both).
+    let rt = rt.with_fifo_above(scenario.scenario.agents.fifo_priority, 1);
     let config = LoopConfig {
         name: NODE_NAME.to_string(),
         rt,

@@ -333,7 +333,8 @@ pub fn run(
     let period = Duration::from_secs_f64(1.0 / rate_hz);
     let config = LoopConfig {
         name: NODE_NAME.to_string(),
-        rt: RtConfig::new(period, period / 2),
+        rt: RtConfig::new(period, period / 2)
+            .with_fifo_above(resolved.scenario.agents.fifo_priority, 2),
         max_cycles: options
             .duration_s
             .map(|s| (s * rate_hz).round().max(0.0) as u64),
