@@ -553,8 +553,8 @@ impl<T: Sample> Subscriber<T> {
 /// Rust cannot, and the subscriber maps the data segment read-only. A process that writes the
 /// segment by other means (unsafe code, another mapping) can change a field between the check
 /// and the read. The samples hold only integers, floats and `u8` flags (no invalid bit
-/// pattern) and readers index with checked access, so the worst it gets is a wrong value,
-/// never undefined behaviour or a panic. A consumer that must not see even that uses the
+/// pattern) and readers index with checked access, so what it can cause is a wrong or torn
+/// value, never an invalid one or a panic. A consumer that must not see even that uses the
 /// copying receive.
 pub struct Received<'a, T: Sample> {
     sample: iceoryx2::sample::Sample<ipc::Service, T, ()>,
