@@ -337,6 +337,22 @@ impl Margins {
     }
 
     fn smallest_team(&self) -> usize {
+        if self.closure == ClosureMode::FullRotation {
+            // Every chord reaches exactly `spacing_max`: the reach is linear in the team size,
+            // so the smallest team is closed-form, not bounded by the derived table's size.
+            if self.spacing_max <= 0.0 {
+                return usize::MAX;
+            }
+            let estimate = (self.ring_perimeter / self.spacing_max).ceil();
+            if !estimate.is_finite() || estimate > (MAX_ROBOTS + 1) as f64 {
+                return usize::MAX;
+            }
+            // From one below the estimate: the reach is summed, and may round either way.
+            let from = (estimate as usize).saturating_sub(1).max(MIN_TEAM);
+            return (from..=MAX_ROBOTS)
+                .find(|&m| self.longest_ring(m) >= self.ring_perimeter)
+                .unwrap_or(usize::MAX);
+        }
         (MIN_TEAM..self.chord_support.len())
             .find(|&m| self.longest_ring(m) >= self.ring_perimeter)
             .unwrap_or(usize::MAX)
@@ -556,6 +572,11 @@ mod tests {
             assert!(full.longest_ring(m) <= bounded.longest_ring(m));
         }
         assert_eq!(full.min_robots, 12);
+        // Derived for a team of 3, the smallest team is still named (the table stops at 3).
+        let three = Margins::derive(&rod, &disc, &inputs(3))
+            .unwrap()
+            .with_closure(ClosureMode::FullRotation);
+        assert_eq!(three.min_robots, 12);
         assert!(bounded.min_robots < full.min_robots, "{bounded:?}");
         assert!(!full.feasibility(11).feasible && full.feasibility(12).feasible);
         // The band and the slot ring do not change.

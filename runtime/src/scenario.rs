@@ -798,7 +798,7 @@ impl ResolvedScenario {
             format!(
                 "infeasible: {robots} robots of footprint {} cannot cage the object ({}){}: \
                  the longest ring they can close at delta1 = {:.3} m is {:.3} m, the object's \
-                 needs {:.3} m; at least {} robots are needed",
+                 needs {:.3} m; {}",
                 self.robot_footprint.describe(),
                 self.scenario.object.shape.describe(),
                 match self.scenario.controller.closure {
@@ -808,7 +808,14 @@ impl ResolvedScenario {
                 self.controller_config().delta1,
                 f.reach,
                 f.ring_perimeter,
-                f.min_robots,
+                if f.min_robots <= caging_core::MAX_ROBOTS {
+                    format!("at least {} robots are needed", f.min_robots)
+                } else {
+                    format!(
+                        "no team of up to {} robots can (the team size limit)",
+                        caging_core::MAX_ROBOTS
+                    )
+                },
             )
         })
     }
