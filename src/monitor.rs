@@ -7,6 +7,7 @@
 //! subscribers; `caging report` feeds it the same observations from the run's recording, so
 //! both give the same report.
 
+use caging_core::se2::Se2Verdict;
 use caging_core::{ConvexPolygon, Mode, Pose};
 use caging_runtime::rt_loop::percentiles_us;
 use caging_runtime::scenario::DeadRobotPolicy;
@@ -17,6 +18,8 @@ use glam::DVec2;
 use crate::exit_code;
 use crate::faults::{FaultKind, FaultSpec};
 use crate::observation::{Look, Observation, RunEnd};
+use se2_worker::{Se2Due, Se2Worker};
+
 use crate::report::{
     AgentEntry, AssumptionBreaches, ClosureStats, FaultRecord, LatencyStats, Outcome, Report,
     RunMode, Se2Resolution, TraceRobot, TraceRow,
@@ -120,6 +123,11 @@ pub struct Monitor {
     caged_since_first: u64,
     se2_checked_since_first: u64,
     se2_caged_since_first: u64,
+    /// Realtime only: the SE(2) checks run here, off the launcher's turn.
+    se2_worker: Option<Se2Worker>,
+    se2_skipped_ticks: u64,
+    /// Orientation slices the SE(2) checks built, in all (their cost).
+    se2_slices_built: u64,
     /// |ω| of the object against the agents' assumed bound, on every world state observed.
     breaches: AssumptionBreaches,
     last_omega_tick: Option<u64>,
@@ -139,6 +147,30 @@ impl Monitor {
     pub fn with_se2_every(mut self, every: u64) -> Self {
         self.se2_every = every.max(1);
         self.closure.se2_resolution.every_monitored_ticks = self.se2_every;
+        self
+    }
+
+    /// Runs the SE(2) checks on a worker thread in a live realtime run: the launcher's turn
+    /// never waits for one, and a check the worker is too far behind to start is skipped and
+    /// counted (`se2_skipped_ticks`). Lockstep keeps checking inline, and so does a monitor
+    /// without it (`caging report`): every due tick, deterministically.
+    pub fn with_se2_worker(self) -> Self {
+        self.with_se2_worker_queue(se2_worker::QUEUE)
+    }
+
+    /// [`Self::with_se2_worker`] with `queue` checks waiting at most.
+    fn with_se2_worker_queue(mut self, queue: usize) -> Self {
+        if self.lockstep {
+            return self;
+        }
+        let object = self.object.clone();
+        let worker = Se2Worker::with_check(queue, move |pose, bodies| {
+            caging_core::se2::object_caged_se2_footprints(&object, pose, bodies, SE2_SLICES)
+        });
+        match worker {
+            Ok(worker) => self.se2_worker = Some(worker),
+            Err(e) => tracing::warn!("cannot start the SE(2) check thread, checking inline: {e}"),
+        }
         self
     }
 
@@ -183,6 +215,9 @@ impl Monitor {
             caged_since_first: 0,
             se2_checked_since_first: 0,
             se2_caged_since_first: 0,
+            se2_worker: None,
+            se2_skipped_ticks: 0,
+            se2_slices_built: 0,
             breaches: AssumptionBreaches {
                 omega_max_rps: resolved.scenario.controller.object_omega_max_rps,
                 ..AssumptionBreaches::default()
@@ -257,8 +292,10 @@ impl Monitor {
             Observation::World(w) => self.world(w),
             Observation::Status(s) => self.status(s),
             Observation::Control(c) => self.control(c),
-            // Estimates are the agents' view, not truth; the end is the report's input.
-            Observation::Estimate(_) | Observation::End { .. } => {}
+            // The report follows: every queued SE(2) check is waited for.
+            Observation::End { .. } => self.finish_se2(),
+            // Estimates are the agents' view, not truth.
+            Observation::Estimate(_) => {}
         }
     }
 
@@ -380,6 +417,51 @@ impl Monitor {
             self.check_truth(w, running);
         }
         self.worlds = worlds;
+        let ready: Vec<(Se2Due, Se2Verdict)> = self
+            .se2_worker
+            .as_ref()
+            .map(|worker| worker.ready().collect())
+            .unwrap_or_default();
+        for (due, verdict) in ready {
+            self.se2_checked(due, verdict);
+        }
+    }
+
+    fn finish_se2(&mut self) {
+        let rest = self
+            .se2_worker
+            .take()
+            .map(|mut worker| worker.finish())
+            .unwrap_or_default();
+        for (due, verdict) in rest {
+            self.se2_checked(due, verdict);
+        }
+    }
+
+    /// A finished SE(2) check of the tick `due` describes.
+    fn se2_checked(&mut self, due: Se2Due, verdict: Se2Verdict) {
+        let caged = verdict.caged;
+        let slices = verdict.slices_built as u64;
+        self.se2_slices_built += slices;
+        self.closure.se2_slices_built_max = self.closure.se2_slices_built_max.max(slices);
+        self.se2_checked_ticks += 1;
+        self.se2_caged_ticks += u64::from(caged);
+        if due.since_first {
+            self.se2_checked_since_first += 1;
+            self.se2_caged_since_first += u64::from(caged);
+        }
+        let closure = &mut self.closure;
+        if due.team_claims && !caged {
+            closure.se2_escapes_while_claimed += 1;
+            // The earliest few, whatever order the worker's results arrive in (a tick not
+            // caged at its orientation is decided inline, before older queued ones).
+            let times = &mut closure.se2_escape_times_s;
+            times.insert(times.partition_point(|&s| s <= due.t), due.t);
+            times.truncate(FIRST_TIMES_KEPT);
+        }
+        if let Some(row) = self.trace.get_mut(due.row) {
+            row.se2_caged = Some(caged);
+        }
     }
 
     fn check_truth(&mut self, w: &WorldState, running: &[bool]) {
@@ -388,18 +470,7 @@ impl Monitor {
         let pose = Pose::new(w.object_pose.position(), w.object_pose.theta);
         let bodies = footprints(w, &self.outline);
         let caged = caging_core::truth::object_caged_footprints(&self.object, pose, &bodies);
-        // Caged in SE(2) implies caged at the true orientation: only then is it asked.
         let se2_due = self.closure.monitored_ticks.is_multiple_of(self.se2_every);
-        let se2_caged = se2_due.then(|| {
-            caged
-                && caging_core::se2::object_caged_se2_footprints(
-                    &self.object,
-                    pose,
-                    &bodies,
-                    SE2_SLICES,
-                )
-                .caged
-        });
         let live: Vec<usize> = (0..n)
             .filter(|&i| running.get(i).copied().unwrap_or(false))
             .collect();
@@ -411,8 +482,6 @@ impl Monitor {
         closure.monitored_ticks += 1;
         self.claimed_ticks += u64::from(team_claims);
         self.caged_ticks += u64::from(caged);
-        self.se2_checked_ticks += u64::from(se2_caged.is_some());
-        self.se2_caged_ticks += u64::from(se2_caged == Some(true));
         if team_claims && closure.first_established_s.is_none() {
             closure.first_established_s = Some(t);
         }
@@ -422,23 +491,16 @@ impl Monitor {
                 closure.violation_times_s.push(t);
             }
         }
-        if team_claims && se2_caged == Some(false) {
-            closure.se2_escapes_while_claimed += 1;
-            if closure.se2_escape_times_s.len() < FIRST_TIMES_KEPT {
-                closure.se2_escape_times_s.push(t);
-            }
-        }
         // With `dead_robot = "remove"` a killed robot's body leaves the cage: the object may
         // be uncaged until the survivors re-close (the report says how far it moved).
         let excused = self.remove_dead
             && self.faults.iter().any(|f| {
                 f.injected_ns.is_some() && !f.truth_recaged && f.spec.kind == FaultKind::Kill
             });
-        if closure.first_established_s.is_some() && self.time_to_goal.is_none() {
+        let since_first = closure.first_established_s.is_some() && self.time_to_goal.is_none();
+        if since_first {
             self.ticks_since_first += 1;
             self.caged_since_first += u64::from(caged);
-            self.se2_checked_since_first += u64::from(se2_caged.is_some());
-            self.se2_caged_since_first += u64::from(se2_caged == Some(true));
             if !caged && !excused {
                 self.unexcused_uncaged += 1;
             }
@@ -449,9 +511,50 @@ impl Monitor {
             }
         }
         self.follow_faults(w, caged, team_claims);
-        self.trace.push(self.trace_row(w, t, caged, se2_caged));
+        self.trace.push(self.trace_row(w, t, caged));
+        if se2_due {
+            let due = Se2Due {
+                row: self.trace.len() - 1,
+                t,
+                team_claims,
+                since_first,
+            };
+            self.check_se2(due, caged, pose, bodies);
+        }
         if w.object_at_goal == 1 && self.time_to_goal.is_none() {
             self.time_to_goal = Some(t);
+        }
+    }
+
+    /// The SE(2) check of a due tick: inline, or queued on the worker.
+    fn check_se2(&mut self, due: Se2Due, caged: bool, pose: Pose, bodies: Vec<Vec<DVec2>>) {
+        // Caged in SE(2) implies caged at the true orientation: only then is it asked.
+        if !caged {
+            let not_caged = Se2Verdict {
+                caged: false,
+                slices_built: 0,
+            };
+            return self.se2_checked(due, not_caged);
+        }
+        match &self.se2_worker {
+            Some(worker) => {
+                if let Some(skipped) = worker.submit(due, pose, bodies) {
+                    self.se2_skipped_ticks += 1;
+                    tracing::debug!(
+                        "SE(2) check of t = {:.2} s skipped: the worker is behind",
+                        skipped.t
+                    );
+                }
+            }
+            None => {
+                let verdict = caging_core::se2::object_caged_se2_footprints(
+                    &self.object,
+                    pose,
+                    &bodies,
+                    SE2_SLICES,
+                );
+                self.se2_checked(due, verdict);
+            }
         }
     }
 
@@ -497,7 +600,8 @@ impl Monitor {
         }
     }
 
-    fn trace_row(&self, w: &WorldState, t: f64, caged: bool, se2_caged: Option<bool>) -> TraceRow {
+    /// The tick's trace row; its `se2_caged` is filled when its SE(2) check finishes.
+    fn trace_row(&self, w: &WorldState, t: f64, caged: bool) -> TraceRow {
         let statuses = &self.statuses;
         TraceRow {
             t,
@@ -517,7 +621,7 @@ impl Monitor {
                 })
                 .collect(),
             caged,
-            se2_caged,
+            se2_caged: None,
         }
     }
 
@@ -574,6 +678,9 @@ impl Monitor {
         closure.se2_true_fraction_since_first =
             share(self.se2_caged_since_first, self.se2_checked_since_first);
         closure.se2_checked_ticks = self.se2_checked_ticks;
+        closure.se2_checked_ticks_since_first = self.se2_checked_since_first;
+        closure.se2_skipped_ticks = self.se2_skipped_ticks;
+        closure.se2_slices_built_mean = share(self.se2_slices_built, self.se2_checked_ticks);
         let agents = (0..self.n)
             .map(|i| {
                 agent_entry(
@@ -622,7 +729,7 @@ impl Monitor {
                 measured_at: if self.lockstep {
                     "not measured: lockstep runs on simulated time".to_string()
                 } else {
-                    "the launcher's Control subscriber, polled every 2 ms (an upper bound on what world-sim sees); SafeStop commands excluded".to_string()
+                    "the launcher's Control subscriber, read when world-sim's caging/wake/launcher event wakes it (an upper bound on what world-sim sees); SafeStop commands excluded".to_string()
                 },
             },
             faults,
@@ -699,5 +806,6 @@ fn fault_record(f: &FaultState) -> FaultRecord {
     }
 }
 
+mod se2_worker;
 #[cfg(test)]
 mod tests;

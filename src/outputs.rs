@@ -6,7 +6,7 @@ use std::path::Path;
 
 use caging_runtime::ResolvedScenario;
 
-use crate::report::{Report, TraceRow, write_trace};
+use crate::report::{ClosureStats, Report, TraceRow, write_trace};
 
 /// Writes report.json, trace.csv and the plots into `out`.
 pub fn write_outputs(
@@ -55,6 +55,7 @@ pub fn print_summary(report: &Report, out: &Path) {
         100.0 * report.closure.se2_true_fraction,
         100.0 * report.closure.se2_true_fraction_since_first
     );
+    println!("{}", se2_checks_line(&report.closure));
     let b = &report.assumption_breaches;
     println!(
         "assumption breaches: {} ticks with |ω| > object_omega_max_rps = {} rad/s (max |ω| {:.3} rad/s){}",
@@ -82,4 +83,41 @@ pub fn print_summary(report: &Report, out: &Path) {
         out.join("trajectory.svg").display(),
         out.join("loops.svg").display()
     );
+}
+
+/// The SE(2) check's count line: ticks checked (since first closure), skipped by a realtime
+/// run's worker, and escapes while the team claimed closure.
+fn se2_checks_line(c: &ClosureStats) -> String {
+    format!(
+        "SE(2) checks: {} ticks ({} since first closure, {} skipped), {} escapes while claimed{}",
+        c.se2_checked_ticks,
+        c.se2_checked_ticks_since_first,
+        c.se2_skipped_ticks,
+        c.se2_escapes_while_claimed,
+        c.se2_escape_times_s
+            .first()
+            .map_or(String::new(), |t| format!(", first at {t:.2} s"))
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_se2_line_counts_checked_skipped_and_escaped_ticks() {
+        let c = ClosureStats {
+            se2_checked_ticks: 170,
+            se2_checked_ticks_since_first: 140,
+            se2_skipped_ticks: 3,
+            se2_escapes_while_claimed: 12,
+            se2_escape_times_s: vec![4.25, 4.35],
+            ..ClosureStats::default()
+        };
+        assert_eq!(
+            se2_checks_line(&c),
+            "SE(2) checks: 170 ticks (140 since first closure, 3 skipped), 12 escapes while claimed, first at 4.25 s"
+        );
+        assert!(!se2_checks_line(&ClosureStats::default()).contains("first at"));
+    }
 }

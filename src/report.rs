@@ -85,6 +85,22 @@ pub struct ClosureStats {
     /// Monitored ticks the SE(2) check ran on (every `se2_resolution.every_monitored_ticks`-th).
     #[serde(default)]
     pub se2_checked_ticks: u64,
+    /// Of them, those from first closure to the goal (the denominator of
+    /// `se2_true_fraction_since_first`).
+    #[serde(default)]
+    pub se2_checked_ticks_since_first: u64,
+    /// Due ticks a realtime run did not check: its SE(2) worker was too far behind (the
+    /// newest due tick replaces the oldest waiting one). 0 in lockstep and `caging report`,
+    /// which check every due tick.
+    #[serde(default)]
+    pub se2_skipped_ticks: u64,
+    /// Orientation slices a check built, on average over the checked ticks and at most: the
+    /// check's cost (0 when the tube certificate decided, or the object was not caged at its
+    /// orientation).
+    #[serde(default)]
+    pub se2_slices_built_mean: f64,
+    #[serde(default)]
+    pub se2_slices_built_max: u64,
     /// The SE(2) check's orientation resolution.
     #[serde(default)]
     pub se2_resolution: Se2Resolution,

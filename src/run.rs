@@ -249,7 +249,7 @@ impl<'a> Live<'a> {
             namespace,
             ports,
             supervisor,
-            monitor: Monitor::new(resolved, &options.faults, options.mode),
+            monitor: Monitor::new(resolved, &options.faults, options.mode).with_se2_worker(),
             recorder,
             schedule: FaultSchedule::new(&options.faults),
             start,

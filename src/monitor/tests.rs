@@ -404,6 +404,78 @@ fn se2_fractions_count_from_first_closure() {
 }
 
 #[test]
+fn a_realtime_monitor_checking_se2_on_its_worker_reports_what_an_inline_one_does() {
+    let resolved = scenario(8);
+    let all = [true; 8];
+    let claims = |stamp: u64, c: bool| -> Vec<AgentStatus> {
+        (0..8).map(|i| status(i, 8, stamp, c)).collect()
+    };
+    // Deep enough that no check is skipped, so the two must agree tick for tick.
+    let mut worker = Monitor::new(&resolved, &[], RunMode::Realtime)
+        .with_se2_every(1)
+        .with_se2_worker_queue(16);
+    assert!(worker.se2_worker.is_some());
+    let mut inline = Monitor::new(&resolved, &[], RunMode::Lockstep).with_se2_every(1);
+    for m in [&mut worker, &mut inline] {
+        for (k, open, claim) in [
+            (0, false, false),
+            (1, true, true),
+            (2, false, true),
+            (3, true, true),
+        ] {
+            let tick = 10 * k;
+            look(
+                m,
+                ring_world(&resolved, tick, open),
+                &claims(tick * 1_000_000, claim),
+                &all,
+            );
+        }
+        m.observe(&Observation::End {
+            now_ns: 40_000_000,
+            end: end(RunMode::Realtime),
+        });
+    }
+    assert!(worker.se2_worker.is_none(), "the end stops the worker");
+    let column = |m: &Monitor| m.trace().iter().map(|r| r.se2_caged).collect::<Vec<_>>();
+    assert_eq!(
+        column(&worker),
+        [Some(true), Some(false), Some(true), Some(false)]
+    );
+    assert_eq!(column(&worker), column(&inline));
+    let (a, b) = (
+        report(&worker, &resolved).closure,
+        report(&inline, &resolved).closure,
+    );
+    assert_eq!(a.se2_checked_ticks, 4);
+    assert_eq!(a.se2_skipped_ticks, 0);
+    assert_eq!(
+        (
+            a.se2_checked_ticks_since_first,
+            a.se2_escapes_while_claimed,
+            a.se2_escape_times_s
+        ),
+        (
+            b.se2_checked_ticks_since_first,
+            b.se2_escapes_while_claimed,
+            b.se2_escape_times_s
+        )
+    );
+    assert_eq!(
+        a.se2_true_fraction_since_first,
+        b.se2_true_fraction_since_first
+    );
+    assert_eq!(a.se2_escapes_while_claimed, 2);
+}
+
+#[test]
+fn a_lockstep_monitor_keeps_its_se2_checks_inline() {
+    let resolved = scenario(3);
+    let monitor = Monitor::new(&resolved, &[], RunMode::Lockstep).with_se2_worker();
+    assert!(monitor.se2_worker.is_none());
+}
+
+#[test]
 fn the_se2_check_runs_on_every_kth_monitored_tick_and_its_fractions_count_only_those() {
     let resolved = scenario(8);
     let mut monitor = Monitor::new(&resolved, &[], RunMode::Lockstep).with_se2_every(2);
