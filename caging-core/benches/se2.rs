@@ -3,11 +3,18 @@
 //! robots around the object, in the two cases that bound it: a cage that blocks rotation
 //! (few slices built) and a cage the object spins in (every slice built). `se2` is the check
 //! the monitor runs (the tube certificate, then the slices); `se2_slices` the slice search
-//! alone, as for a cage the tube cannot certify.
-use caging_core::se2::{DEFAULT_SLICES, object_caged_se2_footprints, sliced_se2_footprints};
-use caging_core::truth::{footprint, object_caged_footprints};
+//! alone, as for a cage the tube cannot certify (over one period of the object's rotational
+//! symmetry), `se2_slices_whole_circle` the same search over all K slices. The translation
+//! check is timed with its union (`translation`, geo's `unary_union`) and with the obstacles
+//! folded in one at a time (`translation_pairwise`), and as it was before the exact Minkowski
+//! sums and the tube fast path (`translation_before`: hulls, folded pairwise), side by side.
+use caging_core::se2::{
+    DEFAULT_SLICES, object_caged_se2_footprints, sliced_over_period, sliced_se2_footprints,
+};
+use caging_core::truth::{c_obstacle, footprint, object_caged_footprints};
 use caging_core::{ConvexPolygon, Pose, RobotShape};
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use geo::{BooleanOps, Contains, ConvexHull, MultiPoint, MultiPolygon, Point, Polygon};
 use glam::DVec2;
 use std::f64::consts::TAU;
 use std::hint::black_box;
@@ -27,6 +34,56 @@ fn ring_of(object: &ConvexPolygon, n: usize, clearance: f64, ring: Option<f64>) 
             )
         })
         .collect()
+}
+
+/// The translation check with the union folded pairwise (the strategy before unary_union):
+/// the reference for the union's cost, not a second truth.
+fn caged_by_pairwise_union(object: &ConvexPolygon, pose: Pose, footprints: &[Vec<DVec2>]) -> bool {
+    let obstacles: Vec<Polygon<f64>> = footprints
+        .iter()
+        .map(|f| c_obstacle(object, pose.theta, f))
+        .collect();
+    let q = Point::new(pose.position.x, pose.position.y);
+    if obstacles.iter().any(|c| c.contains(&q)) {
+        return false;
+    }
+    pairwise_union_holds(&obstacles, q)
+}
+
+/// The translation check as it was before the exact Minkowski sums, the union and the tube
+/// (hulls of all vertex differences, folded pairwise), for the interleaved comparison.
+fn caged_by_hulls_and_pairwise_union(
+    object: &ConvexPolygon,
+    pose: Pose,
+    footprints: &[Vec<DVec2>],
+) -> bool {
+    let o = object.transformed(DVec2::ZERO, pose.theta);
+    let obstacles: Vec<Polygon<f64>> = footprints
+        .iter()
+        .map(|f| {
+            let pts: Vec<Point<f64>> = f
+                .iter()
+                .flat_map(|a| o.iter().map(move |v| Point::new(a.x - v.x, a.y - v.y)))
+                .collect();
+            MultiPoint::from(pts).convex_hull()
+        })
+        .collect();
+    let q = Point::new(pose.position.x, pose.position.y);
+    if obstacles.iter().any(|c| c.contains(&q)) {
+        return false;
+    }
+    pairwise_union_holds(&obstacles, q)
+}
+
+fn pairwise_union_holds(obstacles: &[Polygon<f64>], q: Point<f64>) -> bool {
+    let mut union = MultiPolygon::new(vec![obstacles[0].clone()]);
+    for c in &obstacles[1..] {
+        union = union.union(&MultiPolygon::new(vec![c.clone()]));
+    }
+    union
+        .0
+        .iter()
+        .any(|p| Polygon::new(p.exterior().clone(), vec![]).contains(&q))
 }
 
 fn bench(c: &mut Criterion) {
@@ -51,6 +108,16 @@ fn bench(c: &mut Criterion) {
             assert!(verdict.caged, "{name} n={n}: the bench case must be a cage");
             let sliced = sliced_se2_footprints(object, pose, &bodies, DEFAULT_SLICES);
             assert!(sliced.caged, "{name} n={n}: the slices must certify it too");
+            assert_eq!(
+                caged_by_pairwise_union(object, pose, &bodies),
+                object_caged_footprints(object, pose, &bodies),
+                "{name} n={n}: both unions must agree"
+            );
+            assert_eq!(
+                caged_by_hulls_and_pairwise_union(object, pose, &bodies),
+                object_caged_footprints(object, pose, &bodies),
+                "{name} n={n}: the check before must agree"
+            );
             println!(
                 "{name} n={n}: {} of {DEFAULT_SLICES} slices built ({} by the slices alone)",
                 verdict.slices_built, sliced.slices_built
@@ -59,6 +126,26 @@ fn bench(c: &mut Criterion) {
             g.bench_with_input(BenchmarkId::new("translation", n), &bodies, |b, f| {
                 b.iter(|| black_box(object_caged_footprints(object, pose, black_box(f))))
             });
+            // The union strategy of the translation check, side by side: one unary union
+            // (what truth.rs does) against folding the obstacles in one at a time.
+            g.bench_with_input(
+                BenchmarkId::new("translation_pairwise", n),
+                &bodies,
+                |b, f| b.iter(|| black_box(caged_by_pairwise_union(object, pose, black_box(f)))),
+            );
+            g.bench_with_input(
+                BenchmarkId::new("translation_before", n),
+                &bodies,
+                |b, f| {
+                    b.iter(|| {
+                        black_box(caged_by_hulls_and_pairwise_union(
+                            object,
+                            pose,
+                            black_box(f),
+                        ))
+                    })
+                },
+            );
             g.bench_with_input(BenchmarkId::new("se2", n), &bodies, |b, f| {
                 b.iter(|| {
                     black_box(object_caged_se2_footprints(
@@ -79,6 +166,22 @@ fn bench(c: &mut Criterion) {
                     ))
                 })
             });
+            // One period of the object's rotational symmetry against the whole circle.
+            g.bench_with_input(
+                BenchmarkId::new("se2_slices_whole_circle", n),
+                &bodies,
+                |b, f| {
+                    b.iter(|| {
+                        black_box(sliced_over_period(
+                            object,
+                            pose,
+                            black_box(f),
+                            DEFAULT_SLICES,
+                            (1, 0.0),
+                        ))
+                    })
+                },
+            );
             g.finish();
         }
     }

@@ -16,7 +16,10 @@
 //! The converse holds only as w → 0 (gaps narrower than about 2ε are read as open).
 //!
 //! Slices are built only when the search reaches them: a cage that blocks rotation within a
-//! few slices costs a few unions; a free-spinning cage costs K.
+//! few slices costs a few unions; a free-spinning cage costs K, or K/s for an object with
+//! s-fold rotational symmetry about its reference point (a regular s-gon, s = 2 for a
+//! rectangle): turning such an object by 2π/s gives the same C-obstacles, so free space is
+//! periodic in θ and the search runs on one period, its last slice linked to its first.
 //!
 //! Before the slices, a certificate that holds at every orientation at once (the tube, the
 //! truth-side counterpart of the agents' full-rotation closure, [`caged_under_any_rotation`]):
@@ -54,6 +57,37 @@ pub struct Se2Verdict {
     pub caged: bool,
     /// Orientation slices built to decide (at most the resolution K).
     pub slices_built: usize,
+}
+
+/// The object's rotational symmetry for `slices` slices: the largest s dividing both its
+/// vertex count and `slices` such that turning it by 2π/s about its reference point maps its
+/// vertices onto its vertices, and how far (m) the turned vertices miss at most (rounding);
+/// (1, 0) when there is none. The miss is added to the slice margin, so the period's slices
+/// hold the turned object's obstacles too.
+pub fn rotational_symmetry(object: &ConvexPolygon, slices: usize) -> (usize, f64) {
+    let v = object.vertices();
+    let tolerance = 1e-9 * object.circumradius().max(1e-300);
+    let miss_at = |s: usize| -> Option<f64> {
+        let turn = DVec2::from_angle(TAU / s as f64);
+        let mut worst = 0.0f64;
+        for p in v {
+            let q = turn.rotate(*p);
+            let nearest = v
+                .iter()
+                .map(|w| (*w - q).length())
+                .fold(f64::INFINITY, f64::min);
+            if nearest > tolerance {
+                return None;
+            }
+            worst = worst.max(nearest);
+        }
+        Some(worst)
+    };
+    (2..=v.len())
+        .rev()
+        .filter(|&s| v.len().is_multiple_of(s) && slices.is_multiple_of(s))
+        .find_map(|s| miss_at(s).map(|miss| (s, miss)))
+        .unwrap_or((1, 0.0))
 }
 
 /// The free-space over-approximation of one orientation slice.
@@ -340,13 +374,33 @@ pub fn object_caged_se2_footprints(
 }
 
 /// The orientation-slice search alone (no tube certificate): for the tests and the bench.
+/// An object with rotational symmetry is searched over one period ([`rotational_symmetry`]).
 pub fn sliced_se2_footprints(
     object: &ConvexPolygon,
     object_pose: Pose,
     footprints: &[Vec<DVec2>],
     slices: usize,
 ) -> Se2Verdict {
-    let k_count = slices.max(MIN_SLICES);
+    let k = slices.max(MIN_SLICES);
+    sliced_over_period(
+        object,
+        object_pose,
+        footprints,
+        k,
+        rotational_symmetry(object, k),
+    )
+}
+
+/// The slice search over one period of `symmetry` = (s, miss) ([`rotational_symmetry`]):
+/// slices 0..K/s, the last linked to the first; (1, 0) searches the whole circle (for the
+/// tests and the bench, to compare).
+pub fn sliced_over_period(
+    object: &ConvexPolygon,
+    object_pose: Pose,
+    footprints: &[Vec<DVec2>],
+    slices: usize,
+    (symmetry, miss): (usize, f64),
+) -> Se2Verdict {
     let not_caged = |built| Se2Verdict {
         caged: false,
         slices_built: built,
@@ -354,8 +408,9 @@ pub fn sliced_se2_footprints(
     if footprints.len() < 2 {
         return not_caged(0);
     }
-    let width = TAU / k_count as f64;
-    let margin = slice_margin(object.circumradius(), k_count);
+    let width = TAU / slices as f64;
+    let k_count = slices / symmetry.max(1);
+    let margin = slice_margin(object.circumradius(), slices) + miss;
     let mut built: Vec<Option<Slice>> = (0..k_count).map(|_| None).collect();
     let mut count = 0;
     let mut slice = |k: usize, built: &mut Vec<Option<Slice>>| {
@@ -475,8 +530,82 @@ mod tests {
         let sliced = sliced_se2_footprints(&object, pose, &fps, 90);
         assert!(sliced.caged);
         assert_eq!(
-            sliced.slices_built, 90,
-            "a spinning cage visits every slice"
+            sliced.slices_built, 15,
+            "a spinning cage visits every slice of one period (6-fold: 90 is no multiple of 12)"
+        );
+        let whole = sliced_over_period(&object, pose, &fps, 90, (1, 0.0));
+        assert_eq!((whole.caged, whole.slices_built), (true, 90));
+    }
+
+    #[test]
+    fn regular_polygons_and_rectangles_have_their_symmetry_and_a_kite_has_none() {
+        let regular = |n| ConvexPolygon::regular(n, 0.3).unwrap();
+        assert_eq!(rotational_symmetry(&regular(6), 180).0, 6);
+        assert_eq!(rotational_symmetry(&regular(3), 180).0, 3);
+        assert_eq!(
+            rotational_symmetry(&regular(8), 180).0,
+            4,
+            "180 is no multiple of 8"
+        );
+        assert_eq!(rotational_symmetry(&regular(7), 180).0, 1);
+        let rod = ConvexPolygon::rectangle(1.0, 0.12).unwrap();
+        let (s, miss) = rotational_symmetry(&rod, 180);
+        assert_eq!(s, 2);
+        assert!(miss < 1e-12);
+        let kite = ConvexPolygon::new(vec![
+            DVec2::new(0.3, 0.0),
+            DVec2::new(0.0, 0.2),
+            DVec2::new(-0.1, 0.0),
+            DVec2::new(0.0, -0.2),
+        ])
+        .unwrap();
+        assert_eq!(rotational_symmetry(&kite, 180), (1, 0.0));
+        // Off-centre, a square turns about a point that is not its centre: no symmetry.
+        let shifted = ConvexPolygon::new(
+            regular(4)
+                .vertices()
+                .iter()
+                .map(|v| *v + DVec2::new(0.05, 0.0))
+                .collect(),
+        )
+        .unwrap();
+        assert_eq!(rotational_symmetry(&shifted, 180).0, 1);
+    }
+
+    #[test]
+    fn one_period_of_a_symmetric_object_decides_as_the_whole_circle_does() {
+        // Rings with one disc pulled in or out by turns: spinning cages, blocked ones, escapes.
+        let objects = [
+            ConvexPolygon::regular(6, 0.25).unwrap(),
+            ConvexPolygon::regular(3, 0.3).unwrap(),
+            ConvexPolygon::rectangle(0.5, 0.2).unwrap(),
+        ];
+        let mut verdicts = [0usize; 2];
+        for object in &objects {
+            for (step, radius) in [0.33, 0.36, 0.4, 0.45].iter().enumerate() {
+                for n in [5usize, 7] {
+                    let ring: Vec<DVec2> = (0..n)
+                        .map(|k| {
+                            let pull = if k == 0 { 0.04 * step as f64 } else { 0.0 };
+                            DVec2::from_angle(k as f64 * TAU / n as f64 + 0.2) * (radius + pull)
+                        })
+                        .collect();
+                    let fps: Vec<Vec<DVec2>> = discs(&ring, 0.1)
+                        .iter()
+                        .map(|(s, p)| footprint(s, *p))
+                        .collect();
+                    let pose = Pose::new(DVec2::new(0.01, -0.02), 0.4);
+                    let period = sliced_se2_footprints(object, pose, &fps, 36);
+                    let whole = sliced_over_period(object, pose, &fps, 36, (1, 0.0));
+                    assert_eq!(period.caged, whole.caged, "{object:?} r={radius} n={n}");
+                    assert!(period.slices_built <= whole.slices_built);
+                    verdicts[usize::from(whole.caged)] += 1;
+                }
+            }
+        }
+        assert!(
+            verdicts[0] > 0 && verdicts[1] > 0,
+            "both verdicts occur: {verdicts:?}"
         );
     }
 

@@ -10,7 +10,9 @@
 //! closed). The union is built with geo's cascaded `unary_union`; the object is caged iff its reference
 //! point is strictly inside the outer ring of a union component and in no obstacle's interior,
 //! i.e. in a bounded component (a hole) of the free space. Obstacles that only touch are
-//! merged by the closed-set union (a measure-zero difference, documented).
+//! merged by the closed-set union (a measure-zero difference, documented). Before the union,
+//! the SE(2) tube certificate ([`crate::se2::caged_under_any_rotation`]) is tried: it implies
+//! a cage at every orientation, so at this one, and costs no boolean operation.
 
 use crate::constraint::{Pose, RobotShape};
 use crate::polygon::ConvexPolygon;
@@ -127,6 +129,13 @@ pub fn object_caged_footprints(
     let q = Point::new(object_pose.position.x, object_pose.position.y);
     if obstacles.iter().any(|c| c.contains(&q)) {
         return false;
+    }
+    // The tube certificate is far cheaper than the union (no boolean operation) and implies
+    // its answer: a loop inside one chain of overlapping obstacles winds around q, so q is in
+    // a hole of that chain's union component. It only ever says "caged", so the union decides
+    // every other case and the verdict is the union's.
+    if crate::se2::caged_under_any_rotation(object, object_pose, footprints) {
+        return true;
     }
     // One cascaded union of all obstacles, not n − 1 pairwise unions of a growing polygon.
     let union = unary_union(&obstacles);

@@ -283,7 +283,10 @@ fn a_hexagon_spinning_freely_in_a_ring_is_caged_in_se2() {
         .collect();
     let sliced = se2::sliced_se2_footprints(&hexagon, pose, &footprints, 90);
     assert!(sliced.caged);
-    assert_eq!(sliced.slices_built, 90, "it spins: every slice is needed");
+    assert_eq!(
+        sliced.slices_built, 15,
+        "it spins: every slice of one period (a sixth of the turn) is needed"
+    );
     assert!(!flood_escapes_se2(
         &hexagon, pose, &robots, &disc, GRID_H, GRID_TURNS, true
     ));
