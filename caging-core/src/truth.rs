@@ -10,9 +10,10 @@
 //! closed). The union is built with geo's cascaded `unary_union`; the object is caged iff its reference
 //! point is strictly inside the outer ring of a union component and in no obstacle's interior,
 //! i.e. in a bounded component (a hole) of the free space. Obstacles that only touch are
-//! merged by the closed-set union (a measure-zero difference, documented). Before the union,
-//! the SE(2) tube certificate ([`crate::se2::caged_under_any_rotation`]) is tried: it implies
-//! a cage at every orientation, so at this one, and costs no boolean operation.
+//! merged by the closed-set union (a measure-zero difference, documented). For 16 robots or
+//! more, the SE(2) tube certificate ([`crate::se2::caged_under_any_rotation`]) is tried before
+//! the union: it implies a cage at every orientation, so at this one, and costs no boolean
+//! operation.
 
 use crate::constraint::{Pose, RobotShape};
 use crate::polygon::ConvexPolygon;
@@ -112,6 +113,9 @@ pub fn minkowski_sum(p: &[DVec2], q: &[DVec2]) -> Option<Vec<DVec2>> {
     Some(out)
 }
 
+/// Teams from this size on try the tube certificate before the union.
+const TUBE_FIRST_FROM_ROBOTS: usize = 16;
+
 /// Whether the object at `object_pose` is caged (translations at its true orientation) by the
 /// robots given as world-frame footprints.
 pub fn object_caged_footprints(
@@ -130,11 +134,15 @@ pub fn object_caged_footprints(
     if obstacles.iter().any(|c| c.contains(&q)) {
         return false;
     }
-    // The tube certificate is far cheaper than the union (no boolean operation) and implies
-    // its answer: a loop inside one chain of overlapping obstacles winds around q, so q is in
-    // a hole of that chain's union component. It only ever says "caged", so the union decides
-    // every other case and the verdict is the union's.
-    if crate::se2::caged_under_any_rotation(object, object_pose, footprints) {
+    // The tube certificate implies the union's answer: a loop inside one chain of overlapping
+    // obstacles winds around q, so q is in a hole of that chain's union component. It only
+    // ever says "caged", so the union decides every other case and the verdict is the
+    // union's. It costs linearly in the robots and no boolean operation; the union grows
+    // faster, and from about 16 robots on the tube is the cheaper (benches/se2.rs: 8× at
+    // n = 32, no gain at n = 8).
+    if footprints.len() >= TUBE_FIRST_FROM_ROBOTS
+        && crate::se2::caged_under_any_rotation(object, object_pose, footprints)
+    {
         return true;
     }
     // One cascaded union of all obstacles, not n − 1 pairwise unions of a growing polygon.
@@ -183,6 +191,36 @@ fn ring(v: &[DVec2]) -> LineString<f64> {
 mod tests {
     use super::*;
     use geo::Area;
+
+    #[test]
+    fn a_large_ring_is_caged_through_the_tube_and_a_ring_with_a_gap_through_the_union() {
+        let object = ConvexPolygon::regular(6, 0.3).unwrap();
+        let disc = RobotShape::Disc { radius: 0.05 };
+        let n = TUBE_FIRST_FROM_ROBOTS + 4;
+        // `missing` discs sent far off leave a gap wider than the hexagon's circumdiameter.
+        let discs_at = |missing: usize| -> Vec<Vec<DVec2>> {
+            (0..n)
+                .map(|k| {
+                    let dir = DVec2::from_angle(k as f64 * std::f64::consts::TAU / n as f64);
+                    let at = if k < missing { 10.0 } else { 0.37 };
+                    footprint(&disc, Pose::new(dir * at, 0.0))
+                })
+                .collect()
+        };
+        let pose = Pose::new(DVec2::ZERO, 0.2);
+        let (closed, open) = (discs_at(0), discs_at(8));
+        assert!(crate::se2::caged_under_any_rotation(&object, pose, &closed));
+        assert!(object_caged_footprints(&object, pose, &closed));
+        // The union alone agrees: the object's point lies in a hole of the closed ring's union.
+        let q = Point::new(0.0, 0.0);
+        assert!(
+            closure_region(&object, pose.theta, &closed)
+                .iter()
+                .any(|hole| Polygon::new(ring(hole), vec![]).contains(&q))
+        );
+        assert!(!crate::se2::caged_under_any_rotation(&object, pose, &open));
+        assert!(!object_caged_footprints(&object, pose, &open));
+    }
 
     #[test]
     fn the_minkowski_sum_is_the_hull_of_all_vertex_sums() {
