@@ -310,3 +310,15 @@ fn an_unknown_closure_mode_is_refused() {
     assert!(text.contains("sometimes"));
     assert!(Scenario::from_toml(&text, "test").is_err());
 }
+
+#[test]
+fn the_default_trio_against_full_rotation_is_told_the_smallest_team_larger_than_itself() {
+    let mut s = Scenario::builtin_default();
+    s.controller.closure = ClosureMode::FullRotation;
+    let r = s.resolve().unwrap();
+    let reason = r
+        .infeasible_reason(r.robot_count())
+        .expect("three rectangles cannot cage the triangle against full rotation");
+    assert!(reason.contains("at least 4 robots are needed"), "{reason}");
+    assert_eq!(r.feasibility(3).min_robots, 4);
+}
