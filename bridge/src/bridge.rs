@@ -1,0 +1,824 @@
+//! The bridge of one host: the run's topics between this host's iceoryx2 namespace and Zenoh.
+//!
+//! Outbound, a poller thread takes every valid sample of the routes published on this host
+//! (the iceoryx2 subscribers validate them), frames it ([`crate::layout`]) and hands it to a
+//! bounded queue that a sender thread empties into Zenoh. Inbound, Zenoh's callbacks check
+//! each frame's layout, validate the sample like any subscriber, and hand it to a bounded queue
+//! that a publisher thread empties into iceoryx2. A full queue drops the sample and counts it:
+//! nothing here ever waits on the network on behalf of an agent (the agents only ever touch
+//! their own shared memory, whose services drop their oldest sample when full).
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::Duration;
+
+use caging_runtime::clock::monotonic_ns;
+use caging_runtime::ports::Sample;
+use caging_runtime::{
+    AgentStatus, Control, Estimate, IpcNode, Limits, MAX_ROBOTS, Publisher, RunNamespace,
+    Subscriber, Topic, WorldState, create_node, shutdown,
+};
+use crossbeam_channel::{Receiver, Sender, TrySendError, bounded};
+use serde::Serialize;
+use zenoh::Wait;
+use zenoh::qos::CongestionControl;
+use zenoh::sample::Locality;
+
+use crate::layout::{FrameError, HEADER_LEN, Layout, Wire, decode, encode};
+
+/// A route's name on the command line: `world_state`, `estimate/<i>`, `control/<i>`, `status`.
+pub fn parse_route(text: &str) -> Result<Topic, RouteError> {
+    let bad = || RouteError::Unknown {
+        route: text.to_string(),
+    };
+    let index = |s: &str| s.parse::<u32>().map_err(|_| bad());
+    match text.split_once('/') {
+        None if text == "world_state" => Ok(Topic::WorldState),
+        None if text == "status" => Ok(Topic::Status),
+        Some(("estimate", i)) => Ok(Topic::Estimate(index(i)?)),
+        Some(("control", i)) => Ok(Topic::Control(index(i)?)),
+        _ => Err(bad()),
+    }
+}
+
+/// The route's name on the command line and in Zenoh keys.
+pub fn route_name(topic: Topic) -> String {
+    match topic {
+        Topic::WorldState => "world_state".to_string(),
+        Topic::Estimate(i) => format!("estimate/{i}"),
+        Topic::Control(i) => format!("control/{i}"),
+        Topic::Status => "status".to_string(),
+        Topic::Lockstep(stage) => format!("lockstep/{stage:?}").to_lowercase(),
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RouteError {
+    #[error(
+        "{route:?} is not a route: use world_state, estimate/<i>, control/<i> or status \
+         (lockstep does not cross hosts)"
+    )]
+    Unknown { route: String },
+    #[error("route {route} names robot {robot}, but the run has {robots} robots")]
+    RobotOutOfRange {
+        route: String,
+        robot: u32,
+        robots: usize,
+    },
+}
+
+/// What one host's bridge carries.
+#[derive(Debug, Clone)]
+pub struct BridgeConfig {
+    /// The run's id: it names the run's Zenoh keys.
+    pub run_id: String,
+    /// The run id of this host's iceoryx2 namespace: the run's id, except where two "hosts"
+    /// share one machine's shared memory (the bridge's own tests).
+    pub local_run_id: String,
+    /// This host's name (node names, logs).
+    pub host: String,
+    pub robots: usize,
+    /// Published on this host, wanted elsewhere: iceoryx2 → Zenoh.
+    pub outbound: Vec<Topic>,
+    /// Published elsewhere, wanted here: Zenoh → iceoryx2.
+    pub inbound: Vec<Topic>,
+    /// The robots whose agents run on this host: only their statuses go out.
+    pub local_robots: Vec<u32>,
+    /// Zenoh endpoints to listen on and to connect to (`tcp/10.0.0.1:7447`).
+    pub listen: Vec<String>,
+    pub connect: Vec<String>,
+    /// Samples each direction's queue holds before it drops.
+    pub queue: usize,
+    /// Pause of the outbound poller when it found nothing.
+    pub poll: Duration,
+    /// Tell the other hosts the run is over when this bridge stops (the launcher's host).
+    pub announce_end: bool,
+    /// Stop when another host announces the end of the run.
+    pub exit_on_end: bool,
+}
+
+impl BridgeConfig {
+    pub fn check(&self) -> Result<(), RouteError> {
+        for &topic in self.outbound.iter().chain(&self.inbound) {
+            if let Topic::Estimate(i) | Topic::Control(i) = topic
+                && i as usize >= self.robots
+            {
+                return Err(RouteError::RobotOutOfRange {
+                    route: route_name(topic),
+                    robot: i,
+                    robots: self.robots,
+                });
+            }
+            if let Topic::Lockstep(_) = topic {
+                return Err(RouteError::Unknown {
+                    route: route_name(topic),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    fn key(&self, suffix: &str) -> String {
+        format!("caging/{}/{suffix}", self.run_id)
+    }
+}
+
+/// Counters of one route in one direction.
+#[derive(Debug, Default)]
+pub struct RouteCounters {
+    /// Samples handed on (to Zenoh outbound, to iceoryx2 inbound).
+    pub forwarded: AtomicU64,
+    /// Dropped because the direction's queue was full.
+    pub queue_dropped: AtomicU64,
+    /// Inbound frames refused for their layout (another build of the samples).
+    pub refused: AtomicU64,
+    /// Inbound samples that failed validation.
+    pub rejected: AtomicU64,
+    /// Zenoh or iceoryx2 refused to take a sample.
+    pub send_failed: AtomicU64,
+}
+
+/// One route's counters as written at exit.
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
+pub struct RouteReport {
+    pub route: String,
+    pub direction: String,
+    pub forwarded: u64,
+    pub queue_dropped: u64,
+    pub refused: u64,
+    pub rejected: u64,
+    pub send_failed: u64,
+}
+
+/// A local agent's status changed: its mode, or whom it counts alive.
+#[derive(Debug, Clone, Copy, Serialize, serde::Deserialize, PartialEq)]
+pub struct StatusChange {
+    pub robot: u32,
+    /// The status's own stamp (CLOCK_MONOTONIC, ns).
+    pub stamp_ns: u64,
+    pub mode: u8,
+    /// Bit i: the agent counts robot i alive (robots below 64).
+    pub alive_mask: u64,
+}
+
+/// What the bridge writes at exit (`--stats-out`).
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
+pub struct BridgeReport {
+    pub host: String,
+    pub run_id: String,
+    pub routes: Vec<RouteReport>,
+    /// The first layout refusal, verbatim.
+    pub first_refusal: Option<String>,
+    /// Mode and alive-view changes of this host's agents, in order (at most
+    /// [`MAX_STATUS_CHANGES`]).
+    pub status_changes: Vec<StatusChange>,
+    /// The run's end was announced by another host.
+    pub end_announced: bool,
+}
+
+pub const MAX_STATUS_CHANGES: usize = 4096;
+
+#[derive(Debug, thiserror::Error)]
+pub enum BridgeError {
+    #[error(transparent)]
+    Route(#[from] RouteError),
+    #[error(transparent)]
+    Namespace(#[from] caging_runtime::namespace::NamespaceError),
+    #[error("Zenoh configuration {key} = {value}")]
+    Config {
+        key: String,
+        value: String,
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+    #[error("cannot open the Zenoh session")]
+    Session(#[source] Box<dyn std::error::Error + Send + Sync>),
+    #[error("cannot declare Zenoh {what} on {key}")]
+    Declare {
+        what: &'static str,
+        key: String,
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+    #[error("the bridge's {side} thread failed")]
+    Thread {
+        side: &'static str,
+        #[source]
+        source: anyhow::Error,
+    },
+}
+
+/// A Zenoh configuration for one peer: TCP only, no multicast scouting (the peers are named),
+/// a short lease so a dead link is closed (and later re-opened) within a second.
+pub fn zenoh_config(listen: &[String], connect: &[String]) -> Result<zenoh::Config, BridgeError> {
+    let mut config = zenoh::Config::default();
+    let json = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".to_string());
+    let entries = [
+        ("mode", "\"peer\"".to_string()),
+        ("listen/endpoints", json(listen)),
+        ("connect/endpoints", json(connect)),
+        // Peers start in any order: open at once and keep trying in the background.
+        ("connect/timeout_ms", "0".to_string()),
+        ("connect/exit_on_failure", "false".to_string()),
+        ("scouting/multicast/enabled", "false".to_string()),
+        ("transport/link/tx/lease", "1000".to_string()),
+    ];
+    for (key, value) in entries {
+        config
+            .insert_json5(key, &value)
+            .map_err(|source| BridgeError::Config {
+                key: key.to_string(),
+                value: value.clone(),
+                source,
+            })?;
+    }
+    Ok(config)
+}
+
+/// A sample on its way from Zenoh to iceoryx2.
+enum Inbound {
+    World(Box<WorldState>),
+    Estimate(Box<Estimate>),
+    Control(Control),
+    Status(AgentStatus),
+}
+
+struct Shared {
+    config: BridgeConfig,
+    stop: AtomicBool,
+    /// Per outbound route, then per inbound route.
+    out_counters: Vec<RouteCounters>,
+    in_counters: Vec<RouteCounters>,
+    first_refusal: std::sync::Mutex<Option<String>>,
+    end_announced: AtomicBool,
+}
+
+impl Shared {
+    fn stopping(&self) -> bool {
+        self.stop.load(Ordering::Relaxed) || shutdown::termination_requested()
+    }
+
+    fn refuse(&self, route: usize, error: &FrameError) {
+        self.in_counters[route]
+            .refused
+            .fetch_add(1, Ordering::Relaxed);
+        let mut first = self
+            .first_refusal
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        if first.is_none() {
+            tracing::error!("{error}");
+            *first = Some(error.to_string());
+        }
+    }
+}
+
+/// Runs the bridge until termination is requested (SIGTERM, SIGINT, or another host's end of
+/// run with `exit_on_end`); returns its counters.
+pub fn run(config: BridgeConfig) -> Result<BridgeReport, BridgeError> {
+    config.check()?;
+    let namespace = RunNamespace::new(&config.local_run_id)?;
+    let session = zenoh::open(zenoh_config(&config.listen, &config.connect)?)
+        .wait()
+        .map_err(BridgeError::Session)?;
+    let shared = Arc::new(Shared {
+        out_counters: config
+            .outbound
+            .iter()
+            .map(|_| RouteCounters::default())
+            .collect(),
+        in_counters: config
+            .inbound
+            .iter()
+            .map(|_| RouteCounters::default())
+            .collect(),
+        config,
+        stop: AtomicBool::new(false),
+        first_refusal: std::sync::Mutex::new(None),
+        end_announced: AtomicBool::new(false),
+    });
+    let config = &shared.config;
+    let end_key = config.key("end");
+
+    // Outbound: one Zenoh publisher per key (statuses: one per local robot).
+    let mut keys: Vec<(usize, Option<u32>, String)> = Vec::new();
+    for (route, &topic) in config.outbound.iter().enumerate() {
+        if topic == Topic::Status {
+            for &robot in &config.local_robots {
+                keys.push((route, Some(robot), config.key(&format!("status/{robot}"))));
+            }
+        } else {
+            keys.push((route, None, config.key(&route_name(topic))));
+        }
+    }
+    let mut publishers = Vec::with_capacity(keys.len());
+    for (_, _, key) in &keys {
+        let publisher = session
+            .declare_publisher(key.clone())
+            .congestion_control(CongestionControl::Drop)
+            .express(true)
+            .wait()
+            .map_err(|source| BridgeError::Declare {
+                what: "publisher",
+                key: key.clone(),
+                source,
+            })?;
+        publishers.push(publisher);
+    }
+    let key_of = move |route: usize, robot: Option<u32>| {
+        keys.iter()
+            .position(|(r, id, _)| *r == route && (robot.is_none() || *id == robot))
+    };
+
+    let (out_tx, out_rx) = bounded::<(usize, usize, Vec<u8>)>(config.queue);
+    let (in_tx, in_rx) = bounded::<(usize, Inbound)>(config.queue);
+
+    // Inbound: Zenoh callbacks check, validate and queue.
+    let limits = Limits::for_robots(config.robots as u32);
+    let mut subscribers = Vec::new();
+    for (route, &topic) in config.inbound.iter().enumerate() {
+        let key = match topic {
+            Topic::Status => config.key("status/*"),
+            _ => config.key(&route_name(topic)),
+        };
+        let shared_cb = Arc::clone(&shared);
+        let tx = in_tx.clone();
+        let expected = match topic {
+            Topic::WorldState => Expected::of::<WorldState>(),
+            Topic::Estimate(_) => Expected::of::<Estimate>(),
+            Topic::Control(_) => Expected::of::<Control>(),
+            Topic::Status | Topic::Lockstep(_) => Expected::of::<AgentStatus>(),
+        };
+        let callback = move |sample: zenoh::sample::Sample| {
+            let bytes = sample.payload().to_bytes();
+            let (s, e) = (&shared_cb, &expected);
+            let inbound = match topic {
+                Topic::WorldState => take::<WorldState>(s, route, &bytes, e, &limits)
+                    .map(|v| Inbound::World(Box::new(v))),
+                Topic::Estimate(_) => take::<Estimate>(s, route, &bytes, e, &limits)
+                    .map(|v| Inbound::Estimate(Box::new(v))),
+                Topic::Control(_) => {
+                    take::<Control>(s, route, &bytes, e, &limits).map(Inbound::Control)
+                }
+                Topic::Status => take::<AgentStatus>(s, route, &bytes, e, &limits)
+                    .filter(|v| !s.config.local_robots.contains(&v.robot_id))
+                    .map(Inbound::Status),
+                Topic::Lockstep(_) => None,
+            };
+            if let Some(inbound) = inbound {
+                queue(&tx, (route, inbound), &shared_cb.in_counters[route]);
+            }
+        };
+        let subscriber = session
+            .declare_subscriber(key.clone())
+            .allowed_origin(Locality::Remote)
+            .callback(callback)
+            .wait()
+            .map_err(|source| BridgeError::Declare {
+                what: "subscriber",
+                key: key.clone(),
+                source,
+            })?;
+        subscribers.push(subscriber);
+    }
+    drop(in_tx);
+    let _end_subscriber = if config.exit_on_end {
+        let shared_cb = Arc::clone(&shared);
+        Some(
+            session
+                .declare_subscriber(end_key.clone())
+                .allowed_origin(Locality::Remote)
+                .callback(move |_| {
+                    tracing::info!("another host ended the run");
+                    shared_cb.end_announced.store(true, Ordering::Relaxed);
+                    shutdown::request_termination();
+                })
+                .wait()
+                .map_err(|source| BridgeError::Declare {
+                    what: "subscriber",
+                    key: end_key.clone(),
+                    source,
+                })?,
+        )
+    } else {
+        None
+    };
+
+    let poller = {
+        let shared = Arc::clone(&shared);
+        let namespace = namespace.clone();
+        std::thread::Builder::new()
+            .name("bridge-out".into())
+            .spawn(move || poll_outbound(&shared, &namespace, out_tx, key_of))
+            .map_err(|e| BridgeError::Thread {
+                side: "outbound",
+                source: e.into(),
+            })?
+    };
+    let local_publisher = {
+        let shared = Arc::clone(&shared);
+        let namespace = namespace.clone();
+        std::thread::Builder::new()
+            .name("bridge-in".into())
+            .spawn(move || publish_inbound(&shared, &namespace, in_rx))
+            .map_err(|e| BridgeError::Thread {
+                side: "inbound",
+                source: e.into(),
+            })?
+    };
+    tracing::info!(
+        host = %config.host,
+        outbound = ?config.outbound.iter().map(|t| route_name(*t)).collect::<Vec<_>>(),
+        inbound = ?config.inbound.iter().map(|t| route_name(*t)).collect::<Vec<_>>(),
+        "bridge running"
+    );
+
+    // This thread sends to Zenoh until the poller hangs up.
+    while let Ok((route, key, frame)) = out_rx.recv() {
+        let counters = &shared.out_counters[route];
+        match publishers[key].put(frame).wait() {
+            Ok(()) => counters.forwarded.fetch_add(1, Ordering::Relaxed),
+            Err(e) => {
+                if counters.send_failed.fetch_add(1, Ordering::Relaxed) == 0 {
+                    tracing::warn!("cannot put on {}: {e}", publishers[key].key_expr());
+                }
+                0
+            }
+        };
+    }
+    shared.stop.store(true, Ordering::Relaxed);
+    let status_changes = join(poller, "outbound")?;
+    join(local_publisher, "inbound")?;
+    drop(subscribers);
+    if config.announce_end {
+        if let Err(e) = session.put(end_key, "end").wait() {
+            tracing::warn!("cannot announce the end of the run: {e}");
+        }
+        // Let the announcement leave before the session closes.
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    drop(publishers);
+    if let Err(e) = session.close().wait() {
+        tracing::warn!("closing the Zenoh session: {e}");
+    }
+    Ok(report(&shared, status_changes))
+}
+
+fn join<T>(
+    handle: std::thread::JoinHandle<anyhow::Result<T>>,
+    side: &'static str,
+) -> Result<T, BridgeError> {
+    match handle.join() {
+        Ok(result) => result.map_err(|source| BridgeError::Thread { side, source }),
+        Err(_) => Err(BridgeError::Thread {
+            side,
+            source: anyhow::anyhow!("panicked"),
+        }),
+    }
+}
+
+fn report(shared: &Shared, status_changes: Vec<StatusChange>) -> BridgeReport {
+    let config = &shared.config;
+    let entry = |topic: &Topic, direction: &str, c: &RouteCounters| RouteReport {
+        route: route_name(*topic),
+        direction: direction.to_string(),
+        forwarded: c.forwarded.load(Ordering::Relaxed),
+        queue_dropped: c.queue_dropped.load(Ordering::Relaxed),
+        refused: c.refused.load(Ordering::Relaxed),
+        rejected: c.rejected.load(Ordering::Relaxed),
+        send_failed: c.send_failed.load(Ordering::Relaxed),
+    };
+    let routes = config
+        .outbound
+        .iter()
+        .zip(&shared.out_counters)
+        .map(|(t, c)| entry(t, "out", c))
+        .chain(
+            config
+                .inbound
+                .iter()
+                .zip(&shared.in_counters)
+                .map(|(t, c)| entry(t, "in", c)),
+        )
+        .collect();
+    BridgeReport {
+        host: config.host.clone(),
+        run_id: config.run_id.clone(),
+        routes,
+        first_refusal: shared
+            .first_refusal
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone(),
+        status_changes,
+        end_announced: shared.end_announced.load(Ordering::Relaxed),
+    }
+}
+
+/// A layout with the header its frames start with, made once per route.
+struct Expected {
+    layout: Layout,
+    header: [u8; HEADER_LEN],
+}
+
+impl Expected {
+    fn of<T: Wire>() -> Self {
+        let layout = T::layout();
+        let header = layout.header();
+        Self { layout, header }
+    }
+}
+
+/// An inbound frame's sample, if its layout matches and it validates.
+fn take<T: Wire>(
+    shared: &Shared,
+    route: usize,
+    frame: &[u8],
+    expected: &Expected,
+    limits: &Limits,
+) -> Option<T> {
+    match decode::<T>(frame, &expected.layout, &expected.header) {
+        Err(e) => {
+            shared.refuse(route, &e);
+            None
+        }
+        Ok(value) => match value.validate(limits) {
+            Ok(()) => Some(value),
+            Err(rejection) => {
+                if shared.in_counters[route]
+                    .rejected
+                    .fetch_add(1, Ordering::Relaxed)
+                    == 0
+                {
+                    tracing::warn!(
+                        "rejected a sample from another host on {}: {rejection}",
+                        route_name(shared.config.inbound[route])
+                    );
+                }
+                None
+            }
+        },
+    }
+}
+
+fn queue<T>(tx: &Sender<T>, item: T, counters: &RouteCounters) {
+    match tx.try_send(item) {
+        Ok(()) => {}
+        Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
+            counters.queue_dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+}
+
+/// A local subscriber of one outbound route.
+enum LocalIn {
+    World(Subscriber<WorldState>),
+    Estimate(Subscriber<Estimate>),
+    Control(Subscriber<Control>),
+    Status(Subscriber<AgentStatus>),
+}
+
+fn subscribe(
+    node: &IpcNode,
+    namespace: &RunNamespace,
+    topic: Topic,
+    limits: Limits,
+) -> anyhow::Result<LocalIn> {
+    // The longest buffer the topic allows: the poller must not lose samples between sweeps.
+    Ok(match topic {
+        Topic::WorldState => LocalIn::World(Subscriber::create_recording(
+            node, namespace, topic, limits,
+        )?),
+        Topic::Estimate(_) => LocalIn::Estimate(Subscriber::create_recording(
+            node, namespace, topic, limits,
+        )?),
+        Topic::Control(_) => LocalIn::Control(Subscriber::create_recording(
+            node, namespace, topic, limits,
+        )?),
+        Topic::Status => LocalIn::Status(Subscriber::create_recording(
+            node, namespace, topic, limits,
+        )?),
+        Topic::Lockstep(_) => anyhow::bail!("lockstep does not cross hosts"),
+    })
+}
+
+/// Sweeps the outbound routes' local subscribers until told to stop; returns the local
+/// agents' status changes.
+fn poll_outbound(
+    shared: &Shared,
+    namespace: &RunNamespace,
+    tx: Sender<(usize, usize, Vec<u8>)>,
+    key_of: impl Fn(usize, Option<u32>) -> Option<usize>,
+) -> anyhow::Result<Vec<StatusChange>> {
+    let config = &shared.config;
+    let limits = Limits::for_robots(config.robots as u32);
+    let node = create_node(namespace, &format!("bridge-{}-out", config.host))?;
+    let mut locals = config
+        .outbound
+        .iter()
+        .map(|&t| subscribe(&node, namespace, t, limits))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let headers = [
+        WorldState::layout().header(),
+        Estimate::layout().header(),
+        Control::layout().header(),
+        AgentStatus::layout().header(),
+    ];
+    let mut changes: Vec<StatusChange> = Vec::new();
+    let mut last: Vec<Option<(u8, u64)>> = vec![None; config.robots];
+    while !shared.stopping() {
+        let mut seen = 0usize;
+        for (route, local) in locals.iter_mut().enumerate() {
+            let counters = &shared.out_counters[route];
+            let send = |frame: Vec<u8>, robot: Option<u32>| {
+                if let Some(key) = key_of(route, robot) {
+                    queue(&tx, (route, key, frame), counters);
+                }
+            };
+            match local {
+                LocalIn::World(s) => seen += s.for_each(|v| send(frame(v, &headers[0]), None))?,
+                LocalIn::Estimate(s) => {
+                    seen += s.for_each(|v| send(frame(v, &headers[1]), None))?
+                }
+                LocalIn::Control(s) => seen += s.for_each(|v| send(frame(v, &headers[2]), None))?,
+                LocalIn::Status(s) => {
+                    seen += s.for_each(|v| {
+                        if !config.local_robots.contains(&v.robot_id) {
+                            return; // a remote agent's status this bridge published here
+                        }
+                        note_change(&mut changes, &mut last, v);
+                        send(frame(v, &headers[3]), Some(v.robot_id));
+                    })?
+                }
+            }
+        }
+        if seen == 0 {
+            std::thread::sleep(config.poll);
+        }
+    }
+    Ok(changes)
+}
+
+fn frame<T: Wire>(value: &T, header: &[u8; HEADER_LEN]) -> Vec<u8> {
+    let mut out = Vec::with_capacity(HEADER_LEN + size_of::<T>());
+    encode(value, header, &mut out);
+    out
+}
+
+fn note_change(changes: &mut Vec<StatusChange>, last: &mut [Option<(u8, u64)>], s: &AgentStatus) {
+    let alive_mask = s
+        .alive_view
+        .iter()
+        .take(MAX_ROBOTS.min(64))
+        .enumerate()
+        .filter(|(_, a)| **a != 0)
+        .fold(0u64, |m, (i, _)| m | (1 << i));
+    let Some(slot) = last.get_mut(s.robot_id as usize) else {
+        return;
+    };
+    let now = (s.mode, alive_mask);
+    if *slot != Some(now) && changes.len() < MAX_STATUS_CHANGES {
+        changes.push(StatusChange {
+            robot: s.robot_id,
+            stamp_ns: s.stamp_ns,
+            mode: s.mode,
+            alive_mask,
+        });
+    }
+    *slot = Some(now);
+}
+
+/// A local publisher of one inbound route.
+enum LocalOut {
+    World(Publisher<WorldState>),
+    Estimate(Publisher<Estimate>),
+    Control(Publisher<Control>),
+    Status(Publisher<AgentStatus>),
+}
+
+fn advertise(node: &IpcNode, namespace: &RunNamespace, topic: Topic) -> anyhow::Result<LocalOut> {
+    Ok(match topic {
+        Topic::WorldState => LocalOut::World(Publisher::create(node, namespace, topic)?),
+        Topic::Estimate(_) => LocalOut::Estimate(Publisher::create(node, namespace, topic)?),
+        Topic::Control(_) => LocalOut::Control(Publisher::create(node, namespace, topic)?),
+        Topic::Status => LocalOut::Status(Publisher::create(node, namespace, topic)?),
+        Topic::Lockstep(_) => anyhow::bail!("lockstep does not cross hosts"),
+    })
+}
+
+/// Publishes the inbound queue into iceoryx2 until every Zenoh callback is gone or the bridge
+/// stops.
+fn publish_inbound(
+    shared: &Shared,
+    namespace: &RunNamespace,
+    rx: Receiver<(usize, Inbound)>,
+) -> anyhow::Result<()> {
+    let config = &shared.config;
+    let node = create_node(namespace, &format!("bridge-{}-in", config.host))?;
+    let locals = config
+        .inbound
+        .iter()
+        .map(|&t| advertise(&node, namespace, t))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    while !shared.stopping() {
+        let (route, inbound) = match rx.recv_timeout(Duration::from_millis(20)) {
+            Ok(item) => item,
+            Err(crossbeam_channel::RecvTimeoutError::Timeout) => continue,
+            Err(crossbeam_channel::RecvTimeoutError::Disconnected) => break,
+        };
+        let result = match (&locals[route], &inbound) {
+            (LocalOut::World(p), Inbound::World(v)) => publish(p, v),
+            (LocalOut::Estimate(p), Inbound::Estimate(v)) => publish(p, v),
+            (LocalOut::Control(p), Inbound::Control(v)) => publish(p, v),
+            (LocalOut::Status(p), Inbound::Status(v)) => publish(p, v),
+            _ => Err(anyhow::anyhow!("inbound sample on the wrong route")),
+        };
+        let counters = &shared.in_counters[route];
+        match result {
+            Ok(()) => {
+                counters.forwarded.fetch_add(1, Ordering::Relaxed);
+            }
+            Err(e) => {
+                if counters.send_failed.fetch_add(1, Ordering::Relaxed) == 0 {
+                    tracing::warn!("{e:#}");
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+fn publish<T: Sample>(publisher: &Publisher<T>, value: &T) -> anyhow::Result<()> {
+    Ok(publisher.publish(value)?)
+}
+
+/// Nanoseconds on the run's clock (CLOCK_MONOTONIC), for the benchmarks' stamps.
+pub fn now_ns() -> u64 {
+    monotonic_ns()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn routes_read_back_as_they_are_written() {
+        for topic in [
+            Topic::WorldState,
+            Topic::Status,
+            Topic::Estimate(4),
+            Topic::Control(0),
+        ] {
+            assert_eq!(parse_route(&route_name(topic)).unwrap(), topic);
+        }
+        for bad in ["", "control", "control/x", "lockstep/agents", "estimate/-1"] {
+            assert!(parse_route(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn a_route_beyond_the_run_s_robots_is_refused() {
+        let config = BridgeConfig {
+            run_id: "r".into(),
+            local_run_id: "r".into(),
+            host: "A".into(),
+            robots: 3,
+            outbound: vec![Topic::Control(3)],
+            inbound: vec![],
+            local_robots: vec![],
+            listen: vec![],
+            connect: vec![],
+            queue: 8,
+            poll: Duration::from_micros(50),
+            announce_end: false,
+            exit_on_end: false,
+        };
+        let err = config.check().unwrap_err().to_string();
+        assert!(
+            err.contains("control/3") && err.contains("3 robots"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn a_status_change_is_noted_once_until_the_mode_or_view_changes() {
+        let mut changes = Vec::new();
+        let mut last = vec![None; 3];
+        let mut s = AgentStatus::ZERO;
+        s.robot_id = 1;
+        s.alive_view[0] = 1;
+        s.alive_view[2] = 1;
+        note_change(&mut changes, &mut last, &s);
+        note_change(&mut changes, &mut last, &s);
+        s.alive_view[2] = 0;
+        s.stamp_ns = 5;
+        note_change(&mut changes, &mut last, &s);
+        assert_eq!(changes.len(), 2);
+        assert_eq!(changes[0].alive_mask, 0b101);
+        assert_eq!(changes[1].alive_mask, 0b001);
+        assert_eq!(changes[1].stamp_ns, 5);
+        s.robot_id = 7; // beyond the run: ignored, no panic
+        note_change(&mut changes, &mut last, &s);
+        assert_eq!(changes.len(), 2);
+    }
+}

@@ -1,0 +1,218 @@
+//! The bridge as a process: two bridges on one machine, each on its own iceoryx2 namespace
+//! (`--local-run-id`), joined over Zenoh on the loopback interface.
+
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use caging_bridge::BridgeReport;
+use caging_bridge::layout::{Wire, encode};
+use caging_runtime::{Control, Limits, Publisher, RunNamespace, Subscriber, Topic, create_node};
+use zenoh::Wait;
+
+/// A bridge child: stopped with SIGTERM and reaped on drop.
+struct Bridge {
+    child: Option<Child>,
+    stats: PathBuf,
+}
+
+impl Bridge {
+    fn start(run_id: &str, host: &str, args: &[&str]) -> Self {
+        let stats =
+            PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("bridge-{run_id}-{host}.json"));
+        let _ = std::fs::remove_file(&stats);
+        let child = Command::new(env!("CARGO_BIN_EXE_caging-bridge"))
+            .args(["run", "--run-id", run_id, "--host", host, "--robots", "1"])
+            .args(["--local-run-id", &format!("{run_id}{host}")])
+            .args(args)
+            .arg("--stats-out")
+            .arg(&stats)
+            .env("RUST_LOG", "warn")
+            .stdin(Stdio::null())
+            .spawn()
+            .expect("start caging-bridge");
+        Self {
+            child: Some(child),
+            stats,
+        }
+    }
+
+    /// Stops the bridge and returns what it counted.
+    fn stop(mut self) -> BridgeReport {
+        self.terminate();
+        let text = std::fs::read_to_string(&self.stats).expect("the bridge wrote its counters");
+        serde_json::from_str(&text).expect("counters are a BridgeReport")
+    }
+
+    fn terminate(&mut self) {
+        let Some(mut child) = self.child.take() else {
+            return;
+        };
+        // SAFETY: kill with the PID of our own, unreaped child.
+        unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+        let deadline = Instant::now() + Duration::from_secs(20);
+        loop {
+            match child.try_wait() {
+                Ok(Some(status)) => {
+                    assert!(status.success(), "the bridge exited with {status}");
+                    return;
+                }
+                _ if Instant::now() > deadline => {
+                    let _ = child.kill();
+                    let _ = child.wait();
+                    panic!("the bridge did not stop on SIGTERM");
+                }
+                _ => std::thread::sleep(Duration::from_millis(20)),
+            }
+        }
+    }
+}
+
+impl Drop for Bridge {
+    fn drop(&mut self) {
+        if let Some(mut child) = self.child.take() {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
+fn port(offset: u16) -> u16 {
+    20_000 + (std::process::id() % 20_000) as u16 + offset
+}
+
+fn control(sequence: u64) -> Control {
+    let mut c = Control::ZERO;
+    c.sequence = sequence;
+    c.command.vx = 0.1;
+    c
+}
+
+fn route<'a>(
+    report: &'a BridgeReport,
+    name: &str,
+    direction: &str,
+) -> &'a caging_bridge::RouteReport {
+    report
+        .routes
+        .iter()
+        .find(|r| r.route == name && r.direction == direction)
+        .unwrap_or_else(|| panic!("no {direction} route {name}: {report:?}"))
+}
+
+#[test]
+fn a_control_published_on_one_host_arrives_on_the_other_validated() {
+    let run_id = format!("bt{}a", std::process::id());
+    let endpoint = format!("tcp/127.0.0.1:{}", port(0));
+    let x = Bridge::start(&run_id, "X", &["--out", "control/0", "--listen", &endpoint]);
+    let y = Bridge::start(&run_id, "Y", &["--in", "control/0", "--connect", &endpoint]);
+    let ns_x = RunNamespace::new(&format!("{run_id}X")).unwrap();
+    let ns_y = RunNamespace::new(&format!("{run_id}Y")).unwrap();
+    let node_x = create_node(&ns_x, "test-x").unwrap();
+    let node_y = create_node(&ns_y, "test-y").unwrap();
+    let publisher = Publisher::<Control>::create(&node_x, &ns_x, Topic::Control(0)).unwrap();
+    let mut subscriber = Subscriber::<Control>::create_recording(
+        &node_y,
+        &ns_y,
+        Topic::Control(0),
+        Limits::for_robots(1),
+    )
+    .unwrap();
+    // Publish until one arrives: the two sessions connect in their own time.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let mut sequence = 0;
+    let received = loop {
+        publisher.publish(&control(sequence)).unwrap();
+        sequence += 1;
+        std::thread::sleep(Duration::from_millis(10));
+        if let Some(c) = subscriber.latest().unwrap() {
+            break c;
+        }
+        assert!(Instant::now() < deadline, "no Control crossed in 30 s");
+    };
+    assert!(received.sequence < sequence);
+    assert_eq!(received.command.vx, 0.1);
+    let report_x = x.stop();
+    let report_y = y.stop();
+    assert!(
+        route(&report_x, "control/0", "out").forwarded >= 1,
+        "{report_x:?}"
+    );
+    assert!(
+        route(&report_y, "control/0", "in").forwarded >= 1,
+        "{report_y:?}"
+    );
+    assert_eq!(route(&report_y, "control/0", "in").refused, 0);
+    drop((publisher, subscriber, node_x, node_y));
+    for ns in [&ns_x, &ns_y] {
+        caging_runtime::liveliness::remove_run(ns).unwrap();
+        assert!(caging_runtime::liveliness::shm_entries(ns).is_empty());
+    }
+}
+
+#[test]
+fn a_peer_with_another_layout_is_refused_and_an_invalid_sample_is_dropped_on_receipt() {
+    let run_id = format!("bt{}b", std::process::id());
+    let endpoint = format!("tcp/127.0.0.1:{}", port(1));
+    let y = Bridge::start(&run_id, "Y", &["--in", "control/0", "--listen", &endpoint]);
+    let ns_y = RunNamespace::new(&format!("{run_id}Y")).unwrap();
+    let node_y = create_node(&ns_y, "test-y").unwrap();
+    let mut subscriber = Subscriber::<Control>::create_recording(
+        &node_y,
+        &ns_y,
+        Topic::Control(0),
+        Limits::for_robots(1),
+    )
+    .unwrap();
+    let session =
+        zenoh::open(caging_bridge::bridge::zenoh_config(&[], &[endpoint.clone()]).unwrap())
+            .wait()
+            .unwrap();
+    let publisher = session
+        .declare_publisher(format!("caging/{run_id}/control/0"))
+        .wait()
+        .unwrap();
+    let ours = Control::layout();
+    let mut theirs = ours.clone();
+    theirs.fields.reverse();
+    let mut invalid = control(1);
+    invalid.command.vx = f64::NAN;
+    let mut frame = Vec::new();
+    // The foreign frames go first on the same key, so by the time a good one arrives the bad
+    // ones have been judged (one publisher, one subscriber: Zenoh keeps their order).
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let received = loop {
+        encode(&control(0), &theirs.header(), &mut frame);
+        publisher.put(frame.clone()).wait().unwrap();
+        encode(&invalid, &ours.header(), &mut frame);
+        publisher.put(frame.clone()).wait().unwrap();
+        encode(&control(2), &ours.header(), &mut frame);
+        publisher.put(frame.clone()).wait().unwrap();
+        std::thread::sleep(Duration::from_millis(20));
+        if let Some(c) = subscriber.latest().unwrap() {
+            break c;
+        }
+        assert!(Instant::now() < deadline, "nothing crossed in 30 s");
+    };
+    assert_eq!(
+        received.sequence, 2,
+        "only the valid sample of our layout crosses"
+    );
+    assert_eq!(
+        subscriber.rejected(),
+        0,
+        "the bridge dropped the invalid one itself"
+    );
+    let report = y.stop();
+    let r = route(&report, "control/0", "in");
+    assert!(r.refused >= 1 && r.rejected >= 1, "{r:?}");
+    let refusal = report.first_refusal.expect("the refusal is reported");
+    assert!(
+        refusal.contains("caging::Control") && refusal.contains("another layout"),
+        "{refusal}"
+    );
+    drop((publisher, session));
+    drop((subscriber, node_y));
+    caging_runtime::liveliness::remove_run(&ns_y).unwrap();
+    assert!(caging_runtime::liveliness::shm_entries(&ns_y).is_empty());
+}
