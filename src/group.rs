@@ -1,11 +1,14 @@
 //! The run's children and their command lines (docs/architecture.md, sections 1 and 7):
 //! world-sim, vision-stub and one robot-agent per robot, each started as
 //! `caging <process> ...` from the launcher's own executable, logging to `logs/<name>.log`.
+//! In a run over several hosts ([`crate::hosts`]) only this host's processes are started, and
+//! its bridge beside them.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use crate::faults::{FaultKind, FaultSpec};
+use crate::hosts::{HostRole, Process, bridge_executable};
 use crate::monitor::robot_index;
 use crate::supervisor::Supervisor;
 
@@ -34,21 +37,40 @@ pub struct GroupPlan<'a> {
     pub gate_every: u64,
     /// The children's tracing filter (their RUST_LOG).
     pub log_filter: &'a str,
+    /// A run over several hosts: this host's part (`None`: everything runs here).
+    pub hosts: Option<&'a HostRole>,
 }
 
 impl GroupPlan<'_> {
-    /// Starts world-sim, vision-stub and the agents, in that order.
+    /// Starts world-sim, vision-stub and the agents, in that order (those placed on this
+    /// host), then this host's bridge when the run spans hosts.
     pub fn start(&self, faults: &[FaultSpec]) -> anyhow::Result<Supervisor> {
+        let here = |p: Process| self.hosts.is_none_or(|role| role.runs_here(p));
+        let bridge = self
+            .hosts
+            .map(|role| {
+                bridge_executable(&self.launcher)
+                    .map(|exe| role.bridge_command(&exe, self.out, self.robots))
+            })
+            .transpose()?;
         let mut supervisor = Supervisor::new();
-        supervisor.spawn("world-sim", self.world_sim(), self.log_file("world-sim"))?;
-        supervisor.spawn(
-            "vision-stub",
-            self.vision_stub(faults),
-            self.log_file("vision-stub"),
-        )?;
-        for i in 0..self.robots {
+        if here(Process::WorldSim) {
+            supervisor.spawn("world-sim", self.world_sim(), self.log_file("world-sim"))?;
+        }
+        if here(Process::VisionStub) {
+            supervisor.spawn(
+                "vision-stub",
+                self.vision_stub(faults),
+                self.log_file("vision-stub"),
+            )?;
+        }
+        for i in (0..self.robots).filter(|&i| here(Process::Robot(i))) {
             let name = format!("robot-{i}");
             supervisor.spawn(&name, self.agent(i), self.log_file(&name))?;
+        }
+        if let Some(mut bridge) = bridge {
+            bridge.env("RUST_LOG", self.log_filter);
+            supervisor.spawn("bridge", bridge, self.log_file("bridge"))?;
         }
         Ok(supervisor)
     }
@@ -106,13 +128,15 @@ impl GroupPlan<'_> {
     }
 }
 
-/// `[i]`: agent i's process is running and not stopped.
+/// `[i]`: agent i's process is running and not stopped. An agent this launcher did not start
+/// runs on another host: the launcher cannot see its process and counts it running (its
+/// teammates judge it by its heartbeats, as they judge every agent).
 pub fn running_agents(supervisor: &Supervisor, robots: usize) -> Vec<bool> {
     (0..robots)
         .map(|i| {
             supervisor
                 .find(&format!("robot-{i}"))
-                .is_some_and(|c| c.running() && !c.stalled)
+                .is_none_or(|c| c.running() && !c.stalled)
         })
         .collect()
 }
@@ -137,6 +161,7 @@ mod tests {
             step_deadline_ms: 250,
             gate_every: 10,
             log_filter: "debug",
+            hosts: None,
         }
     }
 

@@ -5,6 +5,7 @@
 pub mod exit_code;
 pub mod faults;
 pub mod group;
+pub mod hosts;
 pub mod monitor;
 pub mod observation;
 pub mod outcome;

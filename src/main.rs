@@ -5,6 +5,7 @@ use std::process::ExitCode;
 
 use caging::exit_code::{HELP, INTERNAL, SUCCESS, USAGE};
 use caging::faults::{FaultKind, FaultSpec, parse_chaos, parse_kill, parse_timed};
+use caging::hosts::{HostRole, Placement, Process};
 use caging::replay::ReplayError;
 use caging::report::RunMode;
 use caging::run::{RunError, RunOptions, run};
@@ -98,6 +99,24 @@ struct RunArgs {
     #[arg(long, value_name = "MS", default_value_t = 1000,
           value_parser = clap::value_parser!(u64).range(1..=600_000))]
     step_deadline_ms: u64,
+    /// Robots on separate hosts: which process runs where, e.g.
+    /// "A=world-sim,vision-stub;B=robot-0..2;C=robot-3..5". Start one launcher per host with
+    /// the same --hosts and --run-id; world-sim's host monitors and reports (README, "Robots on
+    /// separate hosts").
+    #[arg(long, value_name = "PLACEMENT", requires_all = ["host", "run_id"])]
+    hosts: Option<String>,
+    /// This launcher's host, one of --hosts.
+    #[arg(long, requires = "hosts")]
+    host: Option<String>,
+    /// The run id every host's launcher shares ([A-Za-z0-9_-], at most 40).
+    #[arg(long, requires = "hosts")]
+    run_id: Option<String>,
+    /// A Zenoh endpoint this host's bridge listens on, e.g. tcp/10.0.0.1:7447.
+    #[arg(long, value_name = "ENDPOINT", requires = "hosts")]
+    zenoh_listen: Vec<String>,
+    /// A Zenoh endpoint of another host's bridge.
+    #[arg(long, value_name = "ENDPOINT", requires = "hosts")]
+    zenoh_connect: Vec<String>,
 }
 
 fn load(path: Option<&PathBuf>, seed: Option<u64>) -> Result<ResolvedScenario, String> {
@@ -238,6 +257,51 @@ fn faults(args: &RunArgs, resolved: &ResolvedScenario) -> Result<Vec<FaultSpec>,
     Ok(faults)
 }
 
+/// This launcher's part in a run over several hosts, checked against the scenario and the
+/// faults (which can only target this host's processes).
+fn host_role(
+    args: &RunArgs,
+    resolved: &ResolvedScenario,
+    faults: &[FaultSpec],
+) -> Result<Option<HostRole>, String> {
+    let (Some(spec), Some(host), Some(run_id)) = (&args.hosts, &args.host, &args.run_id) else {
+        return Ok(None);
+    };
+    if args.mode == RunMode::Lockstep {
+        return Err("--hosts runs in realtime only: lockstep does not cross hosts".to_string());
+    }
+    let placement = Placement::parse(spec, resolved.robot_count()).map_err(|e| e.to_string())?;
+    placement.check_host(host).map_err(|e| e.to_string())?;
+    caging_runtime::RunNamespace::new(run_id).map_err(|e| format!("--run-id: {e}"))?;
+    let role = HostRole {
+        placement,
+        host: host.clone(),
+        run_id: run_id.clone(),
+        listen: args.zenoh_listen.clone(),
+        connect: args.zenoh_connect.clone(),
+    };
+    let here = |target: &str| {
+        [Process::WorldSim, Process::VisionStub]
+            .into_iter()
+            .chain((0..resolved.robot_count()).map(Process::Robot))
+            .any(|p| p.to_string() == target && role.runs_here(p))
+    };
+    if let Some(f) = faults.iter().find(|f| !here(&f.target)) {
+        return Err(format!(
+            "a fault on {} cannot be injected from host {host}: give it to the launcher of \
+             the host {} runs on",
+            f.target, f.target
+        ));
+    }
+    if !role.is_main() && !faults.is_empty() {
+        return Err(format!(
+            "faults are injected by the main host's launcher ({}), not by {host}'s",
+            role.placement.main_host()
+        ));
+    }
+    Ok(Some(role))
+}
+
 fn run_command(args: RunArgs, log_filter: String) -> u8 {
     let resolved = match load(args.scenario.as_ref(), args.seed) {
         Ok(r) => r,
@@ -259,6 +323,13 @@ fn run_command(args: RunArgs, log_filter: String) -> u8 {
             return USAGE;
         }
     };
+    let hosts = match host_role(&args, &resolved, &faults) {
+        Ok(role) => role,
+        Err(e) => {
+            eprintln!("caging run: {e}");
+            return USAGE;
+        }
+    };
     if let Err(e) = shutdown::install_termination_handler() {
         eprintln!("caging run: cannot install the signal handler: {e}");
         return INTERNAL;
@@ -274,6 +345,7 @@ fn run_command(args: RunArgs, log_filter: String) -> u8 {
         mode: args.mode,
         step_deadline_ms: args.step_deadline_ms,
         log_filter,
+        hosts,
     });
     match result {
         Ok(code) => code as u8,

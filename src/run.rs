@@ -37,6 +37,8 @@ pub struct RunOptions {
     pub step_deadline_ms: u64,
     /// The children's tracing filter (their RUST_LOG).
     pub log_filter: String,
+    /// A run over several hosts: this launcher's host (`None`: everything runs here).
+    pub hosts: Option<crate::hosts::HostRole>,
 }
 
 /// Why `caging run` failed, by whose fault.
@@ -61,6 +63,9 @@ pub fn run(options: RunOptions) -> Result<i32, RunError> {
         lockstep::agent_period_ticks(&options.resolved).map_err(anyhow::Error::from)?;
     }
     clean_stale_runs();
+    if let Some(role) = options.hosts.as_ref().filter(|role| !role.is_main()) {
+        return Ok(crate::hosts::run_part(&options, role)?);
+    }
     prepare_folder(&options.out, &options.resolved)?;
     let mut live = Live::start(&options)?;
     let (outcome, reason) = loop {
@@ -79,7 +84,7 @@ pub fn run(options: RunOptions) -> Result<i32, RunError> {
 }
 
 /// Makes the run folder with its `logs/` and `agents/` and writes the resolved scenario.
-fn prepare_folder(out: &Path, resolved: &ResolvedScenario) -> Result<(), RunError> {
+pub(crate) fn prepare_folder(out: &Path, resolved: &ResolvedScenario) -> Result<(), RunError> {
     let folder_error = |source| RunError::RunFolder {
         path: out.to_path_buf(),
         source,
@@ -199,7 +204,11 @@ impl<'a> Live<'a> {
     fn start(options: &'a RunOptions) -> anyhow::Result<Self> {
         let resolved = &options.resolved;
         let lockstep = options.mode == RunMode::Lockstep;
-        let namespace = RunNamespace::new(&RunNamespace::generate_run_id())?;
+        let run_id = match &options.hosts {
+            Some(role) => role.run_id.clone(),
+            None => RunNamespace::generate_run_id(),
+        };
+        let namespace = RunNamespace::new(&run_id)?;
         let run_id = namespace.run_id().to_string();
         let ports = Ports::open(
             &namespace,
@@ -217,6 +226,7 @@ impl<'a> Live<'a> {
             step_deadline_ms: options.step_deadline_ms,
             gate_every: monitor_every(resolved),
             log_filter: &options.log_filter,
+            hosts: options.hosts.as_ref(),
         }
         .start(&options.faults)?;
         let start = Instant::now();
@@ -516,7 +526,7 @@ fn open_recorder(options: &RunOptions, run_id: &str, start_ns: u64) -> anyhow::R
     Ok(recorder)
 }
 
-fn process_entries(supervisor: &Supervisor) -> Vec<ProcessEntry> {
+pub(crate) fn process_entries(supervisor: &Supervisor) -> Vec<ProcessEntry> {
     supervisor
         .children()
         .iter()
