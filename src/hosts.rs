@@ -184,6 +184,9 @@ impl Placement {
         let agents: Vec<&str> = (0..self.robots).map(robot).collect();
         let mut status_consumers = agents.clone();
         status_consumers.push(main);
+        // world-sim's dead-node watcher sees only its own host's nodes: agents elsewhere learn
+        // from it who died there, and judge other hosts' agents by their heartbeats.
+        topics.push(("deaths".to_string(), vec![world], agents.clone()));
         topics.push(("status".to_string(), agents, status_consumers));
         let (mut out, mut inbound) = (Vec::new(), Vec::new());
         for (route, publishers, consumers) in topics {
@@ -437,9 +440,11 @@ mod tests {
         let (out, inbound) = p.routes("A");
         assert!(!out.contains(&"world_state".to_string()), "{out:?}");
         assert!(out.contains(&"estimate/0".to_string()) && out.contains(&"estimate/5".to_string()));
+        assert!(out.contains(&"deaths".to_string()), "{out:?}");
         assert!(
             inbound.contains(&"control/3".to_string()) && inbound.contains(&"status".to_string())
         );
+        assert!(!inbound.contains(&"deaths".to_string()), "{inbound:?}");
         let (out, inbound) = p.routes("B");
         assert_eq!(
             out,
@@ -447,7 +452,7 @@ mod tests {
         );
         assert_eq!(
             inbound,
-            ["estimate/0", "estimate/1", "estimate/2", "status"].map(String::from)
+            ["estimate/0", "estimate/1", "estimate/2", "deaths", "status"].map(String::from)
         );
     }
 
@@ -479,7 +484,7 @@ mod tests {
             "{text}"
         );
         assert!(
-            text.contains("--in estimate/5 --in status --local-robot 3"),
+            text.contains("--in estimate/5 --in deaths --in status --local-robot 3"),
             "{text}"
         );
         assert!(

@@ -48,6 +48,10 @@ enum Cmd {
     /// Run many seeded `--chaos` trials and print the success rate, the worst detection time
     /// and any leftovers (a soak: not part of the test suite).
     Soak(caging::soak::SoakArgs),
+    /// Draw N scenarios from a documented, seeded distribution, run each in lockstep, and
+    /// print and write the success rate, the failures by cause and a plot of success against
+    /// team size and noise (not part of the test suite).
+    Campaign(caging::campaign::CampaignArgs),
     // The run's processes: the launcher starts its children as `caging world-sim ...` etc.,
     // so one binary built by `cargo run` is all a run needs. The same code is also built as
     // the standalone `world-sim`, `vision-stub` and `robot-agent` binaries.
@@ -117,6 +121,11 @@ struct RunArgs {
     /// A Zenoh endpoint of another host's bridge.
     #[arg(long, value_name = "ENDPOINT", requires = "hosts")]
     zenoh_connect: Vec<String>,
+    /// Serve the run live to Foxglove (Foxglove WebSocket protocol) on ADDR:PORT while it goes
+    /// on; port 0 picks a free one (the address is printed).
+    #[arg(long, value_name = "ADDR:PORT", num_args = 0..=1,
+          default_missing_value = "127.0.0.1:8765")]
+    live: Option<std::net::SocketAddr>,
 }
 
 fn load(path: Option<&PathBuf>, seed: Option<u64>) -> Result<ResolvedScenario, String> {
@@ -146,6 +155,7 @@ fn main() -> ExitCode {
                 ExitCode::from(USAGE)
             }
         },
+        Cmd::Campaign(args) => ExitCode::from(caging::campaign::main(args)),
         Cmd::Report { recording, out } => ExitCode::from(report(&recording, out)),
         Cmd::WorldSim(args) => world_sim::cli::main(args),
         Cmd::VisionStub(args) => vision_stub::cli::main(args),
@@ -181,6 +191,7 @@ fn check(scenario: &Path) -> u8 {
     );
     println!("robot_starts = {:?}", resolved.robot_starts);
     println!("perception_latency_ticks = {}", resolved.latency_ticks);
+    print_margins(&resolved);
     for (i, t) in resolved.agent_timing.iter().enumerate() {
         println!(
             "agent robot-{i}: period {} ms, budget {} ms, overrun policy {:?}",
@@ -188,6 +199,46 @@ fn check(scenario: &Path) -> u8 {
         );
     }
     SUCCESS
+}
+
+/// The derived margins, the values in force (with overrides) and the feasibility test.
+fn print_margins(resolved: &caging_runtime::ResolvedScenario) {
+    let m = &resolved.margins;
+    let c = resolved.controller_config();
+    let o = &resolved.scenario.controller;
+    let tag = |set: bool| if set { "  (override)" } else { "" };
+    println!(
+        "\n# margins (derived from the object, footprints, n = {} and perception)",
+        m.robots
+    );
+    println!(
+        "eps_pair_m = {:.4}    # pair error bound (noise part {:.4})",
+        m.eps_pair, m.eps_noise
+    );
+    println!("g_touch_m = {:.4}     # G of touching robots", m.g_touch);
+    println!("g_star_m = {:.4}      # target pair overlap", m.g_star);
+    println!("delta1_m = {:.4}{}", c.delta1, tag(o.delta1_m.is_some()));
+    println!("delta2_m = {:.4}{}", c.delta2, tag(o.delta2_m.is_some()));
+    println!(
+        "hysteresis_m = {:.4}{}",
+        c.hysteresis,
+        tag(o.hysteresis_m.is_some())
+    );
+    println!(
+        "slot_radius_m = {:.4}  # clearance ring {:.4}",
+        m.slot_radius, m.clearance_radius
+    );
+    println!("contact_tolerance_m = {:.4}", c.contact_tolerance);
+    println!("approach_tolerance_m = {:.4}", c.approach_tolerance);
+    println!("reapproach_gap_m = {:.4}", c.reapproach_gap);
+    let f = resolved.feasibility(resolved.robot_count());
+    println!(
+        "feasible = {}        # longest ring {:.3} m vs {:.3} m needed; at least {} robots",
+        f.feasible, f.reach, f.ring_perimeter, f.min_robots
+    );
+    if let Some(reason) = resolved.infeasible_reason(resolved.robot_count()) {
+        println!("# {reason}");
+    }
 }
 
 /// `caging report`: 0 when rebuilt, 2 for an unreadable recording (or output folder), 70
@@ -346,6 +397,7 @@ fn run_command(args: RunArgs, log_filter: String) -> u8 {
         step_deadline_ms: args.step_deadline_ms,
         log_filter,
         hosts,
+        live: args.live,
     });
     match result {
         Ok(code) => code as u8,

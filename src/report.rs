@@ -40,6 +40,8 @@ pub enum Outcome {
     Timeout,
     ClosureLost,
     Aborted,
+    /// The living robots cannot cage the object at the derived margins (closed-form test).
+    Infeasible,
 }
 
 impl Outcome {
@@ -50,6 +52,7 @@ impl Outcome {
             Self::Timeout => "timeout",
             Self::ClosureLost => "closure_lost",
             Self::Aborted => "aborted",
+            Self::Infeasible => "infeasible",
         }
     }
 }
@@ -71,6 +74,57 @@ pub struct ClosureStats {
     pub monitored_ticks: u64,
     /// Truth is checked on every this-many-th physics tick.
     pub monitor_every_ticks: u64,
+    /// Share of SE(2)-checked ticks on which the SE(2) check found the object caged even when
+    /// free to rotate as well as translate (sound: a checked tick is never SE(2)-caged when
+    /// it is not caged at its orientation).
+    #[serde(default)]
+    pub se2_true_fraction: f64,
+    /// From first closure to the end (or goal): share of SE(2)-checked ticks caged in SE(2).
+    #[serde(default)]
+    pub se2_true_fraction_since_first: f64,
+    /// Monitored ticks the SE(2) check ran on (every `se2_resolution.every_monitored_ticks`-th).
+    #[serde(default)]
+    pub se2_checked_ticks: u64,
+    /// The SE(2) check's orientation resolution.
+    #[serde(default)]
+    pub se2_resolution: Se2Resolution,
+}
+
+/// Resolution of the SE(2) truth check: K orientation slices of width w, each C-obstacle
+/// eroded by ε = 2ρ·sin(w/4) (ρ the object's circumradius about its reference point).
+#[derive(Debug, Clone, Serialize, Deserialize, Default)]
+pub struct Se2Resolution {
+    pub slices: usize,
+    pub slice_width_deg: f64,
+    /// ε (m): gaps narrower than about 2ε may be read as open (never the other way).
+    pub margin_m: f64,
+    /// The check runs on every this-many-th monitored tick.
+    #[serde(default)]
+    pub every_monitored_ticks: u64,
+}
+
+impl Se2Resolution {
+    pub fn new(slices: usize, circumradius: f64, every_monitored_ticks: u64) -> Self {
+        Self {
+            slices,
+            slice_width_deg: 360.0 / slices.max(1) as f64,
+            margin_m: caging_core::se2::slice_margin(circumradius, slices),
+            every_monitored_ticks,
+        }
+    }
+}
+
+/// Ticks on which the truth broke an assumption the agents' guarantee rests on.
+#[derive(Debug, Clone, Serialize, Deserialize, Default)]
+pub struct AssumptionBreaches {
+    /// The bound the agents assume (`controller.object_omega_max_rps`).
+    pub omega_max_rps: f64,
+    /// Physics ticks observed with the object's true |ω| above the bound.
+    pub ticks: u64,
+    /// Sim times (s) of the first few.
+    pub first_times_s: Vec<f64>,
+    /// Largest true |ω| observed (rad/s).
+    pub max_abs_omega_rps: f64,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, Default)]
@@ -138,6 +192,9 @@ pub struct Report {
     pub time_to_goal_s: Option<f64>,
     pub final_distance_to_goal_m: f64,
     pub closure: ClosureStats,
+    /// The object's true angular speed against `controller.object_omega_max_rps`.
+    #[serde(default)]
+    pub assumption_breaches: AssumptionBreaches,
     pub agents: Vec<AgentEntry>,
     pub latency: LatencyStats,
     pub faults: Vec<FaultRecord>,
@@ -148,6 +205,39 @@ pub struct Report {
     pub world_sim: Option<WorldSimStats>,
     pub vision_stub: Option<serde_json::Value>,
     pub scenario: serde_json::Value,
+}
+
+/// Where a run folder keeps its [`CpuTable`] (beside report.json; also attached to the
+/// recording under this name).
+pub const CPU_FILE: &str = "cpu.json";
+
+/// A run's per-process CPU table (`cpu.json`): what each process of the group used (user +
+/// system), per thread where the process reported its threads at exit.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct CpuTable {
+    pub processes: Vec<ProcessCpuRow>,
+    /// Every process of the group, the launcher included.
+    pub group_total_s: f64,
+    /// `group_total_s` per simulated second (1.0 = one core busy all the time, in realtime);
+    /// `None` when world-sim wrote no stats.
+    pub group_per_sim_s: Option<f64>,
+}
+
+impl CpuTable {
+    pub fn write(&self, path: &Path) -> anyhow::Result<()> {
+        std::fs::write(path, serde_json::to_string_pretty(self)?)
+            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ProcessCpuRow {
+    pub name: String,
+    pub user_s: f64,
+    pub system_s: f64,
+    /// Threads alive when the process measured itself at exit (empty when it did not).
+    #[serde(default)]
+    pub threads: Vec<caging_runtime::stats::ThreadCpu>,
 }
 
 impl Report {
@@ -165,6 +255,8 @@ pub struct TraceRow {
     pub robots: Vec<TraceRobot>,
     /// The truth monitor's verdict on this tick.
     pub caged: bool,
+    /// The SE(2) check's verdict (caged even if the object may rotate), on the ticks it ran.
+    pub se2_caged: Option<bool>,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -186,7 +278,7 @@ pub fn write_trace(path: &Path, robots: usize, rows: &[TraceRow]) -> anyhow::Res
             ",r{i}_x,r{i}_y,r{i}_th,r{i}_alive,r{i}_mode,r{i}_closed"
         )?;
     }
-    writeln!(out, ",true_caged")?;
+    writeln!(out, ",true_caged,se2_caged")?;
     for row in rows {
         write!(
             out,
@@ -205,7 +297,11 @@ pub fn write_trace(path: &Path, robots: usize, rows: &[TraceRow]) -> anyhow::Res
                 u8::from(r.closed)
             )?;
         }
-        writeln!(out, ",{}", u8::from(row.caged))?;
+        // An empty se2_caged cell: the SE(2) check did not run on that tick.
+        match row.se2_caged {
+            Some(se2) => writeln!(out, ",{},{}", u8::from(row.caged), u8::from(se2))?,
+            None => writeln!(out, ",{},", u8::from(row.caged))?,
+        }
     }
     out.flush()?;
     Ok(())
@@ -222,6 +318,7 @@ mod tests {
             Outcome::Timeout,
             Outcome::ClosureLost,
             Outcome::Aborted,
+            Outcome::Infeasible,
         ] {
             assert_eq!(
                 serde_json::to_value(outcome).unwrap(),

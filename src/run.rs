@@ -11,7 +11,7 @@ use caging_runtime::clock::monotonic_ns;
 use caging_runtime::liveliness::{self, clean_stale_runs};
 use caging_runtime::lockstep::{self, Follower, Role};
 use caging_runtime::ports::Sample;
-use caging_runtime::stats::{AgentStats, WorldSimStats, read_stats};
+use caging_runtime::stats::{AgentStats, ProcessCpu, ThreadCpu, WorldSimStats, read_stats};
 use caging_runtime::{
     AgentStatus, Control, Estimate, IpcNode, Limits, ResolvedScenario, RunNamespace, Subscriber,
     Topic, WorldState, create_node, shutdown,
@@ -23,8 +23,8 @@ use crate::monitor::{Monitor, monitor_every};
 use crate::observation::{Look, Observation, RunEnd};
 use crate::outcome::{InfraDeath, RunFacts, decide};
 use crate::outputs::{print_summary, write_outputs};
-use crate::recording::Recorder;
-use crate::report::{Outcome, ProcessEntry, Report, RunMode};
+use crate::recording::{Recorder, RecordingSetup};
+use crate::report::{CPU_FILE, CpuTable, Outcome, ProcessCpuRow, ProcessEntry, Report, RunMode};
 use crate::supervisor::Supervisor;
 
 pub struct RunOptions {
@@ -39,6 +39,8 @@ pub struct RunOptions {
     pub log_filter: String,
     /// A run over several hosts: this launcher's host (`None`: everything runs here).
     pub hosts: Option<crate::hosts::HostRole>,
+    /// Serve the run live over the Foxglove WebSocket protocol on this address (`--live`).
+    pub live: Option<std::net::SocketAddr>,
 }
 
 /// Why `caging run` failed, by whose fault.
@@ -198,6 +200,10 @@ struct Live<'a> {
     /// world-sim or vision-stub died (the first of them), and when.
     infra_dead: Option<(String, Instant)>,
     last_progress: Instant,
+    /// The feasibility test's verdict by number of running agents (None: feasible), worked
+    /// out once at the start; the last count it was printed for.
+    infeasible: Vec<Option<String>>,
+    feasibility_told: Option<usize>,
 }
 
 impl<'a> Live<'a> {
@@ -256,6 +262,10 @@ impl<'a> Live<'a> {
             reaped_by_faults: Vec::new(),
             infra_dead: None,
             last_progress: Instant::now(),
+            infeasible: (0..=resolved.robot_count())
+                .map(|n| resolved.infeasible_reason(n))
+                .collect(),
+            feasibility_told: None,
         })
     }
 
@@ -306,6 +316,7 @@ impl<'a> Live<'a> {
             follower.ack(trigger)?;
         }
         let unexpected_death = self.handle_exits();
+        self.tell_feasibility(&running);
         let outcome = decide(&self.facts(&running, unexpected_death));
         self.print_progress(&running);
         Ok(outcome)
@@ -422,11 +433,13 @@ impl<'a> Live<'a> {
             .uncaged_since_s()
             .zip(self.monitor.latest_world())
             .map(|(since, w)| w.sim_time_ns as f64 / 1e9 - since);
+        let agents_running = running.iter().filter(|r| **r).count();
         RunFacts {
+            infeasible: self.infeasible.get(agents_running).cloned().flatten(),
             goal_reached_s: self.monitor.goal_reached(),
             unexpected_death,
             infra_death,
-            agents_running: running.iter().filter(|r| **r).count(),
+            agents_running,
             faults_pending: !self.schedule.is_empty(),
             any_stalled: self.supervisor.children().iter().any(|c| c.stalled),
             uncaged_for_s,
@@ -434,6 +447,21 @@ impl<'a> Live<'a> {
             elapsed_s: self.elapsed_s,
             time_limit_s: self.options.resolved.scenario.time_limit_s,
             lockstep_wall_s: self.lockstep().then(|| self.start.elapsed().as_secs_f64()),
+        }
+    }
+
+    /// A progress line when a loss makes the team infeasible (at the start and after every
+    /// loss the count changes).
+    fn tell_feasibility(&mut self, running: &[bool]) {
+        let n = running.iter().filter(|r| **r).count();
+        if self.feasibility_told == Some(n) {
+            return;
+        }
+        self.feasibility_told = Some(n);
+        if let Some(Some(reason)) = self.infeasible.get(n)
+            && !self.options.quiet
+        {
+            eprintln!("caging: t={:.2}s {reason}", self.elapsed_s);
         }
     }
 
@@ -480,6 +508,12 @@ impl<'a> Live<'a> {
             )?;
         }
         attach_file(&self.recorder, &world_sim_stats_path(out), "world-sim.json")?;
+        let launcher_cpu = ProcessCpu::of_this_process();
+        let cpu = cpu_table(&self.supervisor, &agents, world_sim.as_ref(), launcher_cpu);
+        // Beside report.json, not in it: `caging report` rebuilds report.json from the
+        // recording alone, so the table travels as an attachment of its own.
+        cpu.write(&out.join(CPU_FILE))?;
+        attach_file(&self.recorder, &out.join(CPU_FILE), CPU_FILE)?;
         let end_observation = Observation::End {
             now_ns: self.now_ns,
             end: end.clone(),
@@ -495,24 +529,38 @@ impl<'a> Live<'a> {
     }
 }
 
-/// The recording, with the scenario and the fault list attached.
+/// The recording (served live too with `--live`), with the scenario and the fault list
+/// attached.
 fn open_recorder(options: &RunOptions, run_id: &str, start_ns: u64) -> anyhow::Result<Recorder> {
     let scenario = &options.resolved.scenario;
+    let mode = format!("{:?}", options.mode).to_lowercase();
     let mut metadata = std::collections::BTreeMap::new();
     metadata.insert("run_id".to_string(), run_id.to_string());
     metadata.insert("scenario".to_string(), scenario.name.clone());
-    metadata.insert(
-        "mode".to_string(),
-        format!("{:?}", options.mode).to_lowercase(),
-    );
+    metadata.insert("seed".to_string(), scenario.seed.to_string());
+    metadata.insert("mode".to_string(), mode.clone());
     let path = options.out.join("run.mcap");
-    let recorder = Recorder::create(
-        &path,
-        options.resolved.robot_count(),
+    let recorder = Recorder::create(RecordingSetup {
+        path: &path,
+        resolved: &options.resolved,
         start_ns,
-        monitor_every(&options.resolved),
+        lockstep: options.mode == RunMode::Lockstep,
         metadata,
-    )?;
+        live: options.live,
+    })?;
+    if let (Some(addr), Some(port)) = (options.live, recorder.live_port()) {
+        // Printed even with --quiet: it is what the user asked for.
+        eprintln!(
+            "caging: live view on ws://{}:{port} (Foxglove: Open connection, Foxglove WebSocket)",
+            addr.ip()
+        );
+    }
+    recorder.log(format!(
+        "run {run_id} started: {} ({} robots, seed {}, {mode})",
+        scenario.name,
+        options.resolved.robot_count(),
+        scenario.seed
+    ))?;
     recorder.attach(
         "scenario.toml",
         "application/toml",
@@ -524,6 +572,54 @@ fn open_recorder(options: &RunOptions, run_id: &str, start_ns: u64) -> anyhow::R
         &serde_json::to_vec_pretty(&options.faults)?,
     )?;
     Ok(recorder)
+}
+
+/// Each child's CPU time as `wait4` gave it when it was reaped, with its threads from its stats
+/// file where it wrote one, and the launcher's own.
+fn cpu_table(
+    supervisor: &Supervisor,
+    agents: &[Option<AgentStats>],
+    world_sim: Option<&WorldSimStats>,
+    launcher: ProcessCpu,
+) -> CpuTable {
+    let threads_of = |name: &str| -> Vec<ThreadCpu> {
+        let reported = if name == "world-sim" {
+            world_sim.and_then(|w| w.cpu.as_ref())
+        } else {
+            agents
+                .iter()
+                .flatten()
+                .find(|a| a.name == name)
+                .and_then(|a| a.cpu.as_ref())
+        };
+        reported.map(|c| c.threads.clone()).unwrap_or_default()
+    };
+    let mut processes: Vec<ProcessCpuRow> = supervisor
+        .children()
+        .iter()
+        .filter_map(|c| {
+            let (user_s, system_s) = c.cpu_s?;
+            Some(ProcessCpuRow {
+                name: c.name.clone(),
+                user_s,
+                system_s,
+                threads: threads_of(&c.name),
+            })
+        })
+        .collect();
+    processes.push(ProcessCpuRow {
+        name: "launcher".to_string(),
+        user_s: launcher.user_s,
+        system_s: launcher.system_s,
+        threads: launcher.threads,
+    });
+    let group_total_s: f64 = processes.iter().map(|p| p.user_s + p.system_s).sum();
+    let sim_time_s = world_sim.map_or(0.0, |w| w.sim_time_s);
+    CpuTable {
+        processes,
+        group_total_s,
+        group_per_sim_s: (sim_time_s > 0.0).then(|| group_total_s / sim_time_s),
+    }
 }
 
 pub(crate) fn process_entries(supervisor: &Supervisor) -> Vec<ProcessEntry> {

@@ -7,15 +7,21 @@
 //! that a publisher thread empties into iceoryx2. A full queue drops the sample and counts it:
 //! nothing here ever waits on the network on behalf of an agent (the agents only ever touch
 //! their own shared memory, whose services drop their oldest sample when full).
+//!
+//! An agent triggered by its estimate (`agents.trigger = "estimate"`) waits on the event
+//! `caging/wake/estimate-<i>`, which vision-stub raises on its own host only. So the bridge
+//! raises it here, right after it has published a forwarded estimate: a remote agent runs on
+//! the estimate's arrival as a local one does, not one period late.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
 use caging_runtime::clock::monotonic_ns;
+use caging_runtime::lockstep::{Waker, estimate_participant};
 use caging_runtime::ports::Sample;
 use caging_runtime::{
-    AgentStatus, Control, Estimate, IpcNode, Limits, MAX_ROBOTS, Publisher, RunNamespace,
+    AgentStatus, Control, Estimate, IpcNode, Limits, MAX_ROBOTS, Publisher, RunNamespace, StepAck,
     Subscriber, Topic, WorldState, create_node, shutdown,
 };
 use crossbeam_channel::{Receiver, Sender, TrySendError, bounded};
@@ -26,7 +32,8 @@ use zenoh::sample::Locality;
 
 use crate::layout::{FrameError, HEADER_LEN, Layout, Wire, decode, encode};
 
-/// A route's name on the command line: `world_state`, `estimate/<i>`, `control/<i>`, `status`.
+/// A route's name on the command line: `world_state`, `estimate/<i>`, `control/<i>`, `status`,
+/// `deaths`.
 pub fn parse_route(text: &str) -> Result<Topic, RouteError> {
     let bad = || RouteError::Unknown {
         route: text.to_string(),
@@ -35,6 +42,7 @@ pub fn parse_route(text: &str) -> Result<Topic, RouteError> {
     match text.split_once('/') {
         None if text == "world_state" => Ok(Topic::WorldState),
         None if text == "status" => Ok(Topic::Status),
+        None if text == "deaths" => Ok(Topic::Deaths),
         Some(("estimate", i)) => Ok(Topic::Estimate(index(i)?)),
         Some(("control", i)) => Ok(Topic::Control(index(i)?)),
         _ => Err(bad()),
@@ -49,14 +57,15 @@ pub fn route_name(topic: Topic) -> String {
         Topic::Control(i) => format!("control/{i}"),
         Topic::Status => "status".to_string(),
         Topic::Lockstep(stage) => format!("lockstep/{stage:?}").to_lowercase(),
+        Topic::Deaths => "deaths".to_string(),
     }
 }
 
 #[derive(Debug, thiserror::Error)]
 pub enum RouteError {
     #[error(
-        "{route:?} is not a route: use world_state, estimate/<i>, control/<i> or status \
-         (lockstep does not cross hosts)"
+        "{route:?} is not a route: use world_state, estimate/<i>, control/<i>, status or \
+         deaths (lockstep does not cross hosts)"
     )]
     Unknown { route: String },
     #[error("route {route} names robot {robot}, but the run has {robots} robots")]
@@ -136,6 +145,8 @@ pub struct RouteCounters {
     pub rejected: AtomicU64,
     /// Zenoh or iceoryx2 refused to take a sample.
     pub send_failed: AtomicU64,
+    /// Inbound estimates after which the agent's wake-up was raised.
+    pub woken: AtomicU64,
 }
 
 /// One route's counters as written at exit.
@@ -148,6 +159,8 @@ pub struct RouteReport {
     pub refused: u64,
     pub rejected: u64,
     pub send_failed: u64,
+    /// Inbound estimates after which the local agent's wake-up event was raised.
+    pub woken: u64,
 }
 
 /// A local agent's status changed: its mode, or whom it counts alive.
@@ -208,8 +221,18 @@ pub enum BridgeError {
     },
 }
 
+/// How soon a peer first retries an endpoint that refused it, and the longest it then waits.
+pub const CONNECT_RETRY_INIT_MS: u64 = 50;
+pub const CONNECT_RETRY_MAX_MS: u64 = 500;
+
 /// A Zenoh configuration for one peer: TCP only, no multicast scouting (the peers are named),
-/// a short lease so a dead link is closed (and later re-opened) within a second.
+/// a short lease so a dead link is closed within a second.
+///
+/// Peers start in any order, and links die and come back: every `connect` endpoint is tried
+/// in the background until it answers (`connect/timeout_ms = -1`, no exit on failure), first
+/// after [`CONNECT_RETRY_INIT_MS`], then backing off to [`CONNECT_RETRY_MAX_MS`]; Zenoh
+/// retries the same way once an open link closes. (A timeout of 0 would mean one attempt
+/// only: a bridge started before its peer would never connect.)
 pub fn zenoh_config(listen: &[String], connect: &[String]) -> Result<zenoh::Config, BridgeError> {
     let mut config = zenoh::Config::default();
     let json = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".to_string());
@@ -217,9 +240,15 @@ pub fn zenoh_config(listen: &[String], connect: &[String]) -> Result<zenoh::Conf
         ("mode", "\"peer\"".to_string()),
         ("listen/endpoints", json(listen)),
         ("connect/endpoints", json(connect)),
-        // Peers start in any order: open at once and keep trying in the background.
-        ("connect/timeout_ms", "0".to_string()),
+        ("connect/timeout_ms", "-1".to_string()),
         ("connect/exit_on_failure", "false".to_string()),
+        (
+            "connect/retry",
+            format!(
+                "{{ period_init_ms: {CONNECT_RETRY_INIT_MS}, period_max_ms: \
+                 {CONNECT_RETRY_MAX_MS}, period_increase_factor: 2.0 }}"
+            ),
+        ),
         ("scouting/multicast/enabled", "false".to_string()),
         ("transport/link/tx/lease", "1000".to_string()),
     ];
@@ -241,6 +270,7 @@ enum Inbound {
     Estimate(Box<Estimate>),
     Control(Control),
     Status(AgentStatus),
+    Deaths(StepAck),
 }
 
 struct Shared {
@@ -347,7 +377,8 @@ pub fn run(config: BridgeConfig) -> Result<BridgeReport, BridgeError> {
             Topic::WorldState => Expected::of::<WorldState>(),
             Topic::Estimate(_) => Expected::of::<Estimate>(),
             Topic::Control(_) => Expected::of::<Control>(),
-            Topic::Status | Topic::Lockstep(_) => Expected::of::<AgentStatus>(),
+            Topic::Status => Expected::of::<AgentStatus>(),
+            Topic::Deaths | Topic::Lockstep(_) => Expected::of::<StepAck>(),
         };
         let callback = move |sample: zenoh::sample::Sample| {
             let bytes = sample.payload().to_bytes();
@@ -363,6 +394,7 @@ pub fn run(config: BridgeConfig) -> Result<BridgeReport, BridgeError> {
                 Topic::Status => take::<AgentStatus>(s, route, &bytes, e, &limits)
                     .filter(|v| !s.config.local_robots.contains(&v.robot_id))
                     .map(Inbound::Status),
+                Topic::Deaths => take::<StepAck>(s, route, &bytes, e, &limits).map(Inbound::Deaths),
                 Topic::Lockstep(_) => None,
             };
             if let Some(inbound) = inbound {
@@ -487,6 +519,7 @@ fn report(shared: &Shared, status_changes: Vec<StatusChange>) -> BridgeReport {
         refused: c.refused.load(Ordering::Relaxed),
         rejected: c.rejected.load(Ordering::Relaxed),
         send_failed: c.send_failed.load(Ordering::Relaxed),
+        woken: c.woken.load(Ordering::Relaxed),
     };
     let routes = config
         .outbound
@@ -576,6 +609,7 @@ enum LocalIn {
     Estimate(Subscriber<Estimate>),
     Control(Subscriber<Control>),
     Status(Subscriber<AgentStatus>),
+    Deaths(Subscriber<StepAck>),
 }
 
 fn subscribe(
@@ -596,6 +630,9 @@ fn subscribe(
             node, namespace, topic, limits,
         )?),
         Topic::Status => LocalIn::Status(Subscriber::create_recording(
+            node, namespace, topic, limits,
+        )?),
+        Topic::Deaths => LocalIn::Deaths(Subscriber::create_recording(
             node, namespace, topic, limits,
         )?),
         Topic::Lockstep(_) => anyhow::bail!("lockstep does not cross hosts"),
@@ -623,6 +660,7 @@ fn poll_outbound(
         Estimate::layout().header(),
         Control::layout().header(),
         AgentStatus::layout().header(),
+        StepAck::layout().header(),
     ];
     let mut changes: Vec<StatusChange> = Vec::new();
     let mut last: Vec<Option<(u8, u64)>> = vec![None; config.robots];
@@ -650,6 +688,7 @@ fn poll_outbound(
                         send(frame(v, &headers[3]), Some(v.robot_id));
                     })?
                 }
+                LocalIn::Deaths(s) => seen += s.for_each(|v| send(frame(v, &headers[4]), None))?,
             }
         }
         if seen == 0 {
@@ -694,6 +733,7 @@ enum LocalOut {
     Estimate(Publisher<Estimate>),
     Control(Publisher<Control>),
     Status(Publisher<AgentStatus>),
+    Deaths(Publisher<StepAck>),
 }
 
 fn advertise(node: &IpcNode, namespace: &RunNamespace, topic: Topic) -> anyhow::Result<LocalOut> {
@@ -702,6 +742,7 @@ fn advertise(node: &IpcNode, namespace: &RunNamespace, topic: Topic) -> anyhow::
         Topic::Estimate(_) => LocalOut::Estimate(Publisher::create(node, namespace, topic)?),
         Topic::Control(_) => LocalOut::Control(Publisher::create(node, namespace, topic)?),
         Topic::Status => LocalOut::Status(Publisher::create(node, namespace, topic)?),
+        Topic::Deaths => LocalOut::Deaths(Publisher::create(node, namespace, topic)?),
         Topic::Lockstep(_) => anyhow::bail!("lockstep does not cross hosts"),
     })
 }
@@ -720,6 +761,17 @@ fn publish_inbound(
         .iter()
         .map(|&t| advertise(&node, namespace, t))
         .collect::<anyhow::Result<Vec<_>>>()?;
+    // Per inbound route: the wake-up of the agent that waits for it (estimates only).
+    let wakers = config
+        .inbound
+        .iter()
+        .map(|&t| match t {
+            Topic::Estimate(i) => {
+                Waker::open(&node, namespace, &estimate_participant(i as usize)).map(Some)
+            }
+            _ => Ok(None),
+        })
+        .collect::<Result<Vec<_>, _>>()?;
     while !shared.stopping() {
         let (route, inbound) = match rx.recv_timeout(Duration::from_millis(20)) {
             Ok(item) => item,
@@ -731,12 +783,19 @@ fn publish_inbound(
             (LocalOut::Estimate(p), Inbound::Estimate(v)) => publish(p, v),
             (LocalOut::Control(p), Inbound::Control(v)) => publish(p, v),
             (LocalOut::Status(p), Inbound::Status(v)) => publish(p, v),
+            (LocalOut::Deaths(p), Inbound::Deaths(v)) => publish(p, v),
             _ => Err(anyhow::anyhow!("inbound sample on the wrong route")),
         };
         let counters = &shared.in_counters[route];
         match result {
             Ok(()) => {
                 counters.forwarded.fetch_add(1, Ordering::Relaxed);
+                // Published first, then woken: the agent finds the estimate when it wakes.
+                if let Some(waker) = &wakers[route]
+                    && waker.wake()
+                {
+                    counters.woken.fetch_add(1, Ordering::Relaxed);
+                }
             }
             Err(e) => {
                 if counters.send_failed.fetch_add(1, Ordering::Relaxed) == 0 {
@@ -766,6 +825,7 @@ mod tests {
         for topic in [
             Topic::WorldState,
             Topic::Status,
+            Topic::Deaths,
             Topic::Estimate(4),
             Topic::Control(0),
         ] {

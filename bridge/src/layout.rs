@@ -7,7 +7,9 @@
 
 use core::mem::{align_of, offset_of, size_of};
 
-use caging_runtime::{AgentStatus, Control, Estimate, Pose2, RobotTruth, Twist2, WorldState};
+use caging_runtime::{
+    AgentStatus, Control, Estimate, Pose2, RobotTruth, StepAck, Twist2, WorldState,
+};
 
 /// First bytes of every frame: "CGB1" (caging bridge, wire version 1).
 pub const MAGIC: [u8; 4] = *b"CGB1";
@@ -339,6 +341,23 @@ unsafe impl Wire for AgentStatus {
     }
 }
 
+// SAFETY: repr(C), integers only, padding spelled out as `_reserved`.
+unsafe impl Wire for StepAck {
+    fn layout() -> Layout {
+        let mut f = Vec::new();
+        leaf!(f, 0, StepAck, "tick", tick);
+        leaf!(f, 0, StepAck, "lost_mask", lost_mask);
+        leaf!(f, 0, StepAck, "source", source);
+        leaf!(f, 0, StepAck, "_reserved", _reserved);
+        Layout {
+            type_name: "caging::StepAck",
+            size: size_of::<Self>(),
+            align: align_of::<Self>(),
+            fields: f,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -375,6 +394,7 @@ mod tests {
         assert_tiles::<Estimate>();
         assert_tiles::<Control>();
         assert_tiles::<AgentStatus>();
+        assert_tiles::<StepAck>();
     }
 
     #[test]
@@ -413,6 +433,7 @@ mod tests {
             Estimate::layout().hash(),
             Control::layout().hash(),
             AgentStatus::layout().hash(),
+            StepAck::layout().hash(),
         ];
         for i in 0..hashes.len() {
             for j in i + 1..hashes.len() {

@@ -42,7 +42,8 @@ struct RunArgs {
     /// Robots in the run.
     #[arg(long)]
     robots: usize,
-    /// A route published here and wanted elsewhere: world_state, estimate/<i>, control/<i>, status.
+    /// A route published here and wanted elsewhere: world_state, estimate/<i>, control/<i>,
+    /// status, deaths.
     #[arg(long = "out", value_name = "ROUTE", value_parser = parse_route)]
     outbound: Vec<Topic>,
     /// A route published elsewhere and wanted here.
