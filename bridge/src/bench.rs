@@ -3,8 +3,15 @@
 //! between two processes. Both ends run on one machine, so they share CLOCK_MONOTONIC and the
 //! one-way latency is read directly: receive time minus the stamp the sender wrote.
 //!
+//! Then sense → actuate with the agents on another host: the same scenario run by `caging run`
+//! once on one host and once with world-sim and vision-stub in one namespace and every agent
+//! in the other (each with a private /dev/shm and /tmp), compared by the agents' own pipeline
+//! figures (truth stamp → Control published, less the modelled perception latency) and the
+//! launcher's truth → Control received.
+//!
 //! Needs root (it makes two network namespaces and removes them at the end).
 
+use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -31,6 +38,16 @@ pub struct BenchArgs {
     /// Write the results as JSON here.
     #[arg(long)]
     pub json: Option<std::path::PathBuf>,
+    /// The scenario of the sense → actuate runs.
+    #[arg(long, default_value = "scenarios/default.toml")]
+    pub scenario: PathBuf,
+    /// Where the sense → actuate runs write their folders (not under /tmp: each host mounts
+    /// a /tmp of its own).
+    #[arg(long, default_value = "runs/bench-cross-host")]
+    pub work_dir: PathBuf,
+    /// Skip the sense → actuate runs (latency cases only).
+    #[arg(long)]
+    pub no_runs: bool,
 }
 
 #[derive(clap::Args, Debug)]
@@ -69,6 +86,28 @@ pub struct CaseResult {
     pub p50_us: f64,
     pub p99_us: f64,
     pub max_us: f64,
+}
+
+/// One sense → actuate run's figures.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunResult {
+    pub placement: String,
+    pub outcome: String,
+    /// Over the agents: the median of their p50s and the largest p99 of truth stamp → Control
+    /// published, less the modelled perception latency (robot-agent's `pipeline_us`).
+    pub agent_pipeline_p50_us: f64,
+    pub agent_pipeline_p99_us: f64,
+    /// The launcher's truth stamp → Control received (polled every 2 ms: an upper bound).
+    pub launcher_truth_to_control_p50_us: f64,
+    pub launcher_truth_to_control_p99_us: f64,
+}
+
+/// Everything `caging-bridge bench` measured.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct BenchResults {
+    pub transport: String,
+    pub cases: Vec<CaseResult>,
+    pub runs: Vec<RunResult>,
 }
 
 const WARMUP_S: f64 = 1.0;
@@ -137,11 +176,144 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             results.push(result);
         }
     }
+    let mut runs = Vec::new();
+    if !args.no_runs {
+        for cross_host in [false, true] {
+            let run = sense_actuate(&exe, &pair, &args, cross_host)?;
+            println!(
+                "sense → actuate, {:<26} agents' pipeline p50 {:>8.1} µs  p99 {:>8.1} µs; \
+                 launcher truth → Control p50 {:>8.1} µs  p99 {:>8.1} µs ({})",
+                run.placement,
+                run.agent_pipeline_p50_us,
+                run.agent_pipeline_p99_us,
+                run.launcher_truth_to_control_p50_us,
+                run.launcher_truth_to_control_p99_us,
+                run.outcome
+            );
+            runs.push(run);
+        }
+    }
     drop(pair);
     if let Some(path) = args.json {
-        std::fs::write(path, serde_json::to_vec_pretty(&results)?)?;
+        let all = BenchResults {
+            transport: "zenoh over TCP (veth)".to_string(),
+            cases: results,
+            runs,
+        };
+        std::fs::write(path, serde_json::to_vec_pretty(&all)?)?;
     }
     Ok(())
+}
+
+/// Runs the scenario on one host, or with its agents on the other side of the veth pair.
+fn sense_actuate(
+    exe: &Path,
+    pair: &VethPair,
+    args: &BenchArgs,
+    cross_host: bool,
+) -> anyhow::Result<RunResult> {
+    let caging = exe.with_file_name("caging");
+    anyhow::ensure!(
+        caging.is_file(),
+        "{} is missing: the sense → actuate runs need the launcher beside caging-bridge \
+         (cargo build --release), or pass --no-runs",
+        caging.display()
+    );
+    let robots = caging_runtime::Scenario::from_file(&args.scenario)?
+        .resolve()?
+        .robot_count();
+    let placement = if cross_host {
+        "agents on the other host"
+    } else {
+        "one host"
+    };
+    let work = args
+        .work_dir
+        .join(if cross_host { "two-hosts" } else { "one-host" });
+    let _ = std::fs::remove_dir_all(&work);
+    std::fs::create_dir_all(&work)?;
+    let work = std::fs::canonicalize(&work)?;
+    let (main_out, agents_out) = if cross_host {
+        let spec = format!("A=world-sim,vision-stub;B=robot-0..{}", robots - 1);
+        let run_id = format!("cgbench{}", std::process::id());
+        let [a, b] = &pair.names;
+        let host = |name: &str, ns: &str, listen: &str, connect: Option<&str>| {
+            let mut c = Command::new("ip");
+            c.args(["netns", "exec", ns, "sh", "-c"])
+                // A host of its own: private shared memory and /tmp in this mount namespace.
+                .arg("mount -t tmpfs cg-shm /dev/shm && mount -t tmpfs cg-tmp /tmp && exec \"$0\" \"$@\"")
+                .arg(&caging)
+                .arg("run")
+                .arg(&args.scenario)
+                .arg("--out")
+                .arg(work.join(name))
+                .args(["--hosts", &spec, "--host", name, "--run-id", &run_id, "--quiet"])
+                .args(["--zenoh-listen", listen]);
+            if let Some(peer) = connect {
+                c.args(["--zenoh-connect", peer]);
+            }
+            c.env("RUST_LOG", "warn").stdin(Stdio::null());
+            c
+        };
+        let mut agents = host("B", b, "tcp/10.78.0.2:7447", Some("tcp/10.78.0.1:7447")).spawn()?;
+        let main = host("A", a, "tcp/10.78.0.1:7447", None).status();
+        let agents = agents.wait()?;
+        let main = main?;
+        anyhow::ensure!(
+            agents.success(),
+            "the agents' host exited {agents} (see {})",
+            work.join("B").display()
+        );
+        // Exit 1 is an outcome (timeout, infeasible): the figures still stand.
+        anyhow::ensure!(
+            main.code().is_some_and(|c| c <= 1),
+            "the main host exited {main} (see {})",
+            work.join("A").display()
+        );
+        (work.join("A"), work.join("B"))
+    } else {
+        let status = Command::new(&caging)
+            .arg("run")
+            .arg(&args.scenario)
+            .arg("--out")
+            .arg(work.join("run"))
+            .arg("--quiet")
+            .env("RUST_LOG", "warn")
+            .stdin(Stdio::null())
+            .status()?;
+        anyhow::ensure!(
+            status.code().is_some_and(|c| c <= 1),
+            "caging run exited {status}"
+        );
+        (work.join("run"), work.join("run"))
+    };
+    let read = |path: PathBuf| -> anyhow::Result<serde_json::Value> {
+        let text = std::fs::read_to_string(&path)
+            .map_err(|e| anyhow::anyhow!("cannot read {}: {e}", path.display()))?;
+        Ok(serde_json::from_str(&text)?)
+    };
+    let report = read(main_out.join("report.json"))?;
+    let mut p50s = Vec::new();
+    let mut p99 = 0.0f64;
+    for i in 0..robots {
+        let stats = read(agents_out.join("agents").join(format!("robot-{i}.json")))?;
+        let pipeline = &stats["pipeline_us"];
+        if let (Some(p50), Some(q99)) = (pipeline["p50"].as_f64(), pipeline["p99"].as_f64()) {
+            p50s.push(p50);
+            p99 = p99.max(q99);
+        }
+    }
+    anyhow::ensure!(!p50s.is_empty(), "no agent wrote its pipeline figures");
+    p50s.sort_by(f64::total_cmp);
+    let launcher = &report["latency"]["truth_to_control_us"];
+    Ok(RunResult {
+        placement: placement.to_string(),
+        outcome: report["outcome"].as_str().unwrap_or("?").to_string(),
+        agent_pipeline_p50_us: p50s[p50s.len() / 2],
+        agent_pipeline_p99_us: p99,
+        launcher_truth_to_control_p50_us: launcher["p50"].as_f64().unwrap_or(f64::NAN),
+        launcher_truth_to_control_p99_us: launcher["p99"].as_f64().unwrap_or(f64::NAN),
+    })
 }
 
 fn case(
@@ -251,8 +423,29 @@ fn send<T: Wire>(
             .express(true)
             .wait()
             .map_err(|e| anyhow::anyhow!("{e}"))?;
+        // Start once the receiver is there: samples sent before would be lost, not late.
+        let connected_by = Instant::now() + Duration::from_secs(30);
+        while !publisher
+            .matching_status()
+            .wait()
+            .map_err(|e| anyhow::anyhow!("{e}"))?
+            .matching()
+        {
+            anyhow::ensure!(
+                Instant::now() < connected_by,
+                "the receiver never subscribed in 30 s"
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
         let header = T::layout().header();
         let mut frame = Vec::new();
+        let start = Instant::now();
+        let pace = |i: u64| {
+            let due = start + period.mul_f64(i as f64);
+            if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
+            }
+        };
         for i in 0..total {
             pace(i);
             stamp(&mut value, i, now_ns());

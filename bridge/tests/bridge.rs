@@ -216,3 +216,125 @@ fn a_peer_with_another_layout_is_refused_and_an_invalid_sample_is_dropped_on_rec
     caging_runtime::liveliness::remove_run(&ns_y).unwrap();
     assert!(caging_runtime::liveliness::shm_entries(&ns_y).is_empty());
 }
+
+/// Waits until `namespace` lists a live node named `name` (the bridge is past opening its
+/// Zenoh session: its local threads make their nodes after it).
+fn wait_for_node(namespace: &RunNamespace, name: &str) {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while !caging_runtime::liveliness::list_nodes(namespace)
+        .unwrap_or_default()
+        .iter()
+        .any(|n| n.alive && n.name == name)
+    {
+        assert!(Instant::now() < deadline, "no node {name} in 30 s");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn a_bridge_started_before_its_peer_listens_connects_once_the_peer_is_up() {
+    let run_id = format!("bt{}c", std::process::id());
+    let endpoint = format!("tcp/127.0.0.1:{}", port(2));
+    // The connecting side first: its first attempt is refused, nobody listens yet.
+    let y = Bridge::start(&run_id, "Y", &["--in", "control/0", "--connect", &endpoint]);
+    let ns_y = RunNamespace::new(&format!("{run_id}Y")).unwrap();
+    wait_for_node(&ns_y, "bridge-Y-in");
+    let x = Bridge::start(&run_id, "X", &["--out", "control/0", "--listen", &endpoint]);
+    let ns_x = RunNamespace::new(&format!("{run_id}X")).unwrap();
+    let node_x = create_node(&ns_x, "test-x").unwrap();
+    let node_y = create_node(&ns_y, "test-y").unwrap();
+    let publisher = Publisher::<Control>::create(&node_x, &ns_x, Topic::Control(0)).unwrap();
+    let mut subscriber = Subscriber::<Control>::create_recording(
+        &node_y,
+        &ns_y,
+        Topic::Control(0),
+        Limits::for_robots(1),
+    )
+    .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let mut sequence = 0;
+    while subscriber.latest().unwrap().is_none() {
+        assert!(
+            Instant::now() < deadline,
+            "the late listener was never reached in 30 s"
+        );
+        publisher.publish(&control(sequence)).unwrap();
+        sequence += 1;
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let report_y = y.stop();
+    x.stop();
+    assert!(route(&report_y, "control/0", "in").forwarded >= 1);
+    drop((publisher, subscriber, node_x, node_y));
+    for ns in [&ns_x, &ns_y] {
+        caging_runtime::liveliness::remove_run(ns).unwrap();
+        assert!(caging_runtime::liveliness::shm_entries(ns).is_empty());
+    }
+}
+
+#[test]
+fn a_forwarded_estimate_wakes_the_agent_that_waits_for_it_after_it_is_published() {
+    use caging_runtime::Estimate;
+    use caging_runtime::lockstep::{Wake, estimate_participant};
+    let run_id = format!("bt{}d", std::process::id());
+    let endpoint = format!("tcp/127.0.0.1:{}", port(3));
+    let x = Bridge::start(
+        &run_id,
+        "X",
+        &["--out", "estimate/0", "--listen", &endpoint],
+    );
+    let y = Bridge::start(
+        &run_id,
+        "Y",
+        &["--in", "estimate/0", "--connect", &endpoint],
+    );
+    let ns_x = RunNamespace::new(&format!("{run_id}X")).unwrap();
+    let ns_y = RunNamespace::new(&format!("{run_id}Y")).unwrap();
+    let node_x = create_node(&ns_x, "test-x").unwrap();
+    let node_y = create_node(&ns_y, "test-y").unwrap();
+    let publisher = Publisher::<Estimate>::create(&node_x, &ns_x, Topic::Estimate(0)).unwrap();
+    // The agent's side on Y: its estimate subscriber, and its wake-up, which nothing on Y but
+    // the bridge raises.
+    let mut estimates = Subscriber::<Estimate>::create_recording(
+        &node_y,
+        &ns_y,
+        Topic::Estimate(0),
+        Limits::for_robots(1),
+    )
+    .unwrap();
+    let wake = Wake::create(&node_y, &ns_y, &estimate_participant(0)).unwrap();
+    let mut estimate = Estimate::ZERO;
+    estimate.robot_count = 1;
+    let in_ms = |ms: u64| caging_runtime::clock::monotonic_ns() + ms * 1_000_000;
+    // Until the bridges are connected: publish until a wake-up comes with an estimate.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        assert!(Instant::now() < deadline, "no wake-up in 30 s");
+        estimate.sequence += 1;
+        publisher.publish(&estimate).unwrap();
+        if wake.wait_until(in_ms(50)).unwrap() && estimates.latest().unwrap().is_some() {
+            break;
+        }
+    }
+    // Quiet: no wake-up pending, nothing unread.
+    while wake.wait_until(in_ms(200)).unwrap() {}
+    let _ = estimates.latest().unwrap();
+    // One estimate: its wake-up comes, and the estimate is there when it does.
+    estimate.sequence = 1_000_000;
+    publisher.publish(&estimate).unwrap();
+    assert!(
+        wake.wait_until(in_ms(10_000)).unwrap(),
+        "no wake-up for the estimate in 10 s"
+    );
+    let received = estimates.latest().unwrap();
+    assert_eq!(received.map(|e| e.sequence), Some(1_000_000));
+    let report_y = y.stop();
+    x.stop();
+    let r = route(&report_y, "estimate/0", "in");
+    assert!(r.woken >= 1 && r.woken <= r.forwarded, "{r:?}");
+    drop((publisher, wake, estimates, node_x, node_y));
+    for ns in [&ns_x, &ns_y] {
+        caging_runtime::liveliness::remove_run(ns).unwrap();
+        assert!(caging_runtime::liveliness::shm_entries(ns).is_empty());
+    }
+}
