@@ -9,7 +9,7 @@ use anyhow::Context;
 use caging_core::Mode;
 use caging_runtime::clock::monotonic_ns;
 use caging_runtime::liveliness::{self, clean_stale_runs};
-use caging_runtime::lockstep::{self, Follower, Role};
+use caging_runtime::lockstep::{self, Follower, Role, Wake};
 use caging_runtime::ports::Sample;
 use caging_runtime::stats::{AgentStats, ProcessCpu, ThreadCpu, WorldSimStats, read_stats};
 use caging_runtime::{
@@ -21,11 +21,18 @@ use crate::faults::{FaultSchedule, FaultSpec, Injection};
 use crate::group::{GroupPlan, agent_stats_path, running_agents, world_sim_stats_path};
 use crate::monitor::{Monitor, monitor_every};
 use crate::observation::{Look, Observation, RunEnd};
-use crate::outcome::{InfraDeath, RunFacts, decide};
+use crate::outcome::{InfraDeath, ProgressGuard, RunFacts, decide};
 use crate::outputs::{print_summary, write_outputs};
 use crate::recording::{Recorder, RecordingSetup};
 use crate::report::{CPU_FILE, CpuTable, Outcome, ProcessCpuRow, ProcessEntry, Report, RunMode};
 use crate::supervisor::Supervisor;
+
+/// The longest the launcher waits for a wake-up before it supervises, checks the outcome rules
+/// and (lockstep) repeats READY anyway.
+const SUPERVISE_EVERY: Duration = Duration::from_millis(20);
+
+/// Lockstep: how long the launcher waits for a gate before it turns anyway.
+const LOCKSTEP_POLL: Duration = Duration::from_millis(2);
 
 pub struct RunOptions {
     pub resolved: ResolvedScenario,
@@ -100,6 +107,8 @@ pub(crate) fn prepare_folder(out: &Path, resolved: &ResolvedScenario) -> Result<
 struct Ports {
     /// Lockstep: the launcher follows world-sim's gates (docs/architecture.md, section 3).
     gate: Option<Follower>,
+    /// Realtime: world-sim notifies this after every monitored tick's WorldState.
+    monitored_tick: Option<Wake>,
     estimates: Vec<Subscriber<Estimate>>,
     controls: Vec<Subscriber<Control>>,
     status: Subscriber<AgentStatus>,
@@ -120,20 +129,17 @@ impl Ports {
         let world = Subscriber::create_recording(&node, namespace, Topic::WorldState, limits)?;
         let status = Subscriber::create_recording(&node, namespace, Topic::Status, limits)?;
         let controls = per_robot(&node, namespace, robots, limits, Topic::Control)?;
-        let gate = if lockstep {
-            Some(Follower::open(
-                &node,
-                namespace,
-                Role::Launcher,
-                rate_hz,
-                limits,
-            )?)
+        let (gate, monitored_tick) = if lockstep {
+            let gate = Follower::open(&node, namespace, Role::Launcher, rate_hz, limits)?;
+            (Some(gate), None)
         } else {
-            None
+            let wake = Wake::create(&node, namespace, lockstep::LAUNCHER_PARTICIPANT)?;
+            (None, Some(wake))
         };
         let estimates = per_robot(&node, namespace, robots, limits, Topic::Estimate)?;
         Ok(Self {
             gate,
+            monitored_tick,
             estimates,
             controls,
             status,
@@ -200,6 +206,8 @@ struct Live<'a> {
     /// world-sim or vision-stub died (the first of them), and when.
     infra_dead: Option<(String, Instant)>,
     last_progress: Instant,
+    /// Lockstep: when simulated time last advanced.
+    progress: ProgressGuard,
     /// The feasibility test's verdict by number of running agents (None: feasible), worked
     /// out once at the start; the last count it was printed for.
     infeasible: Vec<Option<String>>,
@@ -262,6 +270,7 @@ impl<'a> Live<'a> {
             reaped_by_faults: Vec::new(),
             infra_dead: None,
             last_progress: Instant::now(),
+            progress: ProgressGuard::new(Instant::now()),
             infeasible: (0..=resolved.robot_count())
                 .map(|n| resolved.infeasible_reason(n))
                 .collect(),
@@ -277,16 +286,25 @@ impl<'a> Live<'a> {
         self.options.resolved.robot_count()
     }
 
-    /// One turn of the loop: look (realtime: every 2 ms; lockstep: when world-sim waits at a
-    /// gate, and only then, since what arrives between gates belongs to a tick still in
-    /// progress), let world-sim go on, handle deaths, and decide.
+    /// One turn of the loop: look (realtime: when world-sim has published a monitored tick;
+    /// lockstep: when world-sim waits at a gate, and only then, since what arrives between
+    /// gates belongs to a tick still in progress), let world-sim go on, handle deaths, and
+    /// decide. Without a wake-up a turn still comes every [`SUPERVISE_EVERY`] (world-sim
+    /// stopped or died: the supervisor and the outcome rules go on); a signal ends the wait.
     fn turn(&mut self) -> anyhow::Result<Option<(Outcome, String)>> {
-        let gate = match &mut self.ports.gate {
-            None => {
-                std::thread::sleep(Duration::from_millis(2));
+        let gate = match (&mut self.ports.gate, &self.ports.monitored_tick) {
+            // Lockstep keeps its short slice: the gate's answer paces the whole group.
+            (Some(follower), _) => follower.poll(LOCKSTEP_POLL)?,
+            (None, Some(wake)) => {
+                // A fault due meanwhile waits for the next monitored tick (10 ms at most while
+                // world-sim runs): faults are taken at turns, as before.
+                wake.wait_until(monotonic_ns() + SUPERVISE_EVERY.as_nanos() as u64)?;
                 None
             }
-            Some(follower) => follower.poll(Duration::from_millis(2))?,
+            (None, None) => {
+                std::thread::sleep(SUPERVISE_EVERY);
+                None
+            }
         };
         let look = !self.lockstep() || gate.is_some();
         match (&self.ports.gate, &gate) {
@@ -300,6 +318,7 @@ impl<'a> Live<'a> {
                 self.elapsed_s = self.start.elapsed().as_secs_f64();
             }
         }
+        self.progress.note(self.elapsed_s, Instant::now());
         if look {
             self.look()?;
         }
@@ -446,7 +465,9 @@ impl<'a> Live<'a> {
             signalled: shutdown::termination_requested(),
             elapsed_s: self.elapsed_s,
             time_limit_s: self.options.resolved.scenario.time_limit_s,
-            lockstep_wall_s: self.lockstep().then(|| self.start.elapsed().as_secs_f64()),
+            lockstep_stalled: self
+                .lockstep()
+                .then(|| self.progress.stalled(Instant::now())),
         }
     }
 
