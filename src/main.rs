@@ -29,7 +29,8 @@ struct Cli {
 enum Cmd {
     /// Run a scenario as one process group (the built-in default when none is given).
     #[command(after_help = HELP)]
-    Run(RunArgs),
+    // Boxed: the run's arguments (placement included) dwarf every other command's.
+    Run(Box<RunArgs>),
     /// Validate a scenario and print its resolved values.
     Check {
         /// Scenario file (TOML).
@@ -169,7 +170,7 @@ fn main() -> ExitCode {
             }
         },
         Cmd::Check { scenario } => ExitCode::from(check(&scenario)),
-        Cmd::Run(args) => ExitCode::from(run_command(args, log_filter)),
+        Cmd::Run(args) => ExitCode::from(run_command(*args, log_filter)),
     }
 }
 

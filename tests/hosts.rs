@@ -117,6 +117,22 @@ impl Drop for Net {
     }
 }
 
+/// The test's hosts, or `None` after saying why they cannot be made here. Under CI
+/// (`CI=true`) that is a failure, not a skip: CI here runs as root.
+fn net_or_skip(test: &str) -> Option<Net> {
+    match Net::create() {
+        Ok(net) => Some(net),
+        Err(why) => {
+            assert!(
+                std::env::var("CI").as_deref() != Ok("true"),
+                "{test}: cannot make network namespaces ({why}); CI must run it as root"
+            );
+            eprintln!("{test}: skipped: cannot make network namespaces ({why}); run as root");
+            None
+        }
+    }
+}
+
 /// One host's launcher, killed (and with it, by PR_SET_PDEATHSIG, its children) on drop.
 struct Launcher {
     host: &'static str,
@@ -372,12 +388,8 @@ fn total(bridge: &serde_json::Value, direction: &str, field: &str) -> u64 {
 
 fn reaches_the_goal(test: &str, scenario_file: &str, on_b: &str, on_c: &str) {
     let _group = one_group_at_a_time();
-    let net = match Net::create() {
-        Ok(net) => net,
-        Err(why) => {
-            eprintln!("{test}: skipped: cannot make network namespaces ({why}); run as root");
-            return;
-        }
+    let Some(net) = net_or_skip(test) else {
+        return;
     };
     let f = run_on_three_hosts(&net, test, scenario_file, on_b, on_c, |_| {});
     assert_eq!(
@@ -454,12 +466,8 @@ fn first_change(
 fn cutting_one_host_s_link_mid_transport_safe_stops_its_agents_and_the_rest_still_reach_the_goal() {
     let test = "hosts-link-cut";
     let _group = one_group_at_a_time();
-    let net = match Net::create() {
-        Ok(net) => net,
-        Err(why) => {
-            eprintln!("{test}: skipped: cannot make network namespaces ({why}); run as root");
-            return;
-        }
+    let Some(net) = net_or_skip(test) else {
+        return;
     };
     // hexagon-6 cages with four: C holds two robots that are not ring neighbours.
     let mut cut_at: Option<(f64, u64)> = None;

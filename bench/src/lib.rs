@@ -17,6 +17,7 @@
 //! launcher's main, which has both subcommands. This crate does not depend on the launcher
 //! crate (`caging`): the launcher depends on it.
 
+mod cross_host;
 mod loops;
 mod plots;
 mod transport;
@@ -43,7 +44,8 @@ pub struct BenchArgs {
     /// Samples per transport case (overrides the --quick / full default). For tests.
     #[arg(long, hide = true)]
     pub samples: Option<u64>,
-    /// Comma-separated sections to run: transport, sense, loops, step, group (default: all).
+    /// Comma-separated sections to run: transport, sense, loops, step, group, cross_host
+    /// (default: all).
     #[arg(long, hide = true, value_delimiter = ',')]
     pub sections: Vec<String>,
 }
@@ -147,6 +149,10 @@ pub fn run(args: BenchArgs) -> anyhow::Result<i32> {
     if wants(&args, "group") {
         eprintln!("bench: whole group CPU (realtime)");
         report.group = loops::whole_group(args.quick, &out)?;
+    }
+    if wants(&args, "cross_host") {
+        eprintln!("bench: crossing hosts (caging-bridge bench: Zenoh over veth against iceoryx2)");
+        cross_host::run(args.quick, &out)?;
     }
     report.wall_time_s = started.elapsed().as_secs_f64();
 
