@@ -164,10 +164,11 @@ fn a_peer_with_another_layout_is_refused_and_an_invalid_sample_is_dropped_on_rec
         Limits::for_robots(1),
     )
     .unwrap();
-    let session =
-        zenoh::open(caging_bridge::bridge::zenoh_config(&[], &[endpoint.clone()]).unwrap())
-            .wait()
-            .unwrap();
+    let session = zenoh::open(
+        caging_bridge::bridge::zenoh_config(&[], std::slice::from_ref(&endpoint)).unwrap(),
+    )
+    .wait()
+    .unwrap();
     let publisher = session
         .declare_publisher(format!("caging/{run_id}/control/0"))
         .wait()
