@@ -40,7 +40,16 @@ pub fn run(quick: bool, out: &Path) -> anyhow::Result<Option<String>> {
         .arg(&json)
         .arg("--work-dir")
         .arg(out.join("cross-host-runs"));
-    if quick {
+    // Each host of the sense → actuate runs mounts a /tmp of its own: a run folder under /tmp
+    // would be written where this process cannot read it.
+    let runs_readable = !std::path::absolute(out).is_ok_and(|p| p.starts_with("/tmp"));
+    if quick || !runs_readable {
+        if !quick {
+            eprintln!(
+                "bench: cross_host: no sense → actuate runs with the bench folder under /tmp \
+                 (each host mounts its own); give --out elsewhere"
+            );
+        }
         command.arg("--no-runs");
     }
     let status = command
