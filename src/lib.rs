@@ -6,6 +6,7 @@ pub mod campaign;
 pub mod exit_code;
 pub mod faults;
 pub mod group;
+pub mod hosts;
 pub mod monitor;
 pub mod observation;
 pub mod outcome;

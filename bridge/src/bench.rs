@@ -1,0 +1,569 @@
+//! `caging-bridge bench`: one-way latency of Control and WorldState samples over Zenoh between
+//! two network namespaces joined by a veth pair (TCP), side by side with local iceoryx2
+//! between two processes. Both ends run on one machine, so they share CLOCK_MONOTONIC and the
+//! one-way latency is read directly: receive time minus the stamp the sender wrote.
+//!
+//! Then sense → actuate with the agents on another host: the same scenario run by `caging run`
+//! once on one host and once with world-sim and vision-stub in one namespace and every agent
+//! in the other (each with a private /dev/shm and /tmp), compared by the agents' own pipeline
+//! figures (truth stamp → Control published, less the modelled perception latency) and the
+//! launcher's truth → Control received.
+//!
+//! Needs root (it makes two network namespaces and removes them at the end).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use caging_runtime::{
+    Control, Limits, Publisher, RunNamespace, Subscriber, Topic, WorldState, create_node,
+};
+use hdrhistogram::Histogram;
+use serde::{Deserialize, Serialize};
+use zenoh::Wait;
+use zenoh::qos::CongestionControl;
+
+use crate::bridge::{now_ns, zenoh_config};
+use crate::layout::{Wire, decode, encode};
+
+#[derive(clap::Args, Debug)]
+pub struct BenchArgs {
+    /// Samples per case (after a one-second warm-up).
+    #[arg(long, default_value_t = 5000)]
+    pub samples: u64,
+    /// Publication rate (Hz).
+    #[arg(long, default_value_t = 1000.0)]
+    pub rate_hz: f64,
+    /// Write the results as JSON here.
+    #[arg(long)]
+    pub json: Option<std::path::PathBuf>,
+    /// The scenario of the sense → actuate runs.
+    #[arg(long, default_value = "scenarios/default.toml")]
+    pub scenario: PathBuf,
+    /// Where the sense → actuate runs write their folders (not under /tmp: each host mounts
+    /// a /tmp of its own).
+    #[arg(long, default_value = "runs/bench-cross-host")]
+    pub work_dir: PathBuf,
+    /// Skip the sense → actuate runs (latency cases only).
+    #[arg(long)]
+    pub no_runs: bool,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct PeerArgs {
+    /// send or receive.
+    #[arg(long)]
+    pub role: String,
+    /// zenoh or iceoryx2.
+    #[arg(long)]
+    pub transport: String,
+    /// control or world_state.
+    #[arg(long)]
+    pub sample: String,
+    #[arg(long, default_value_t = 5000)]
+    pub samples: u64,
+    #[arg(long, default_value_t = 1000.0)]
+    pub rate_hz: f64,
+    #[arg(long)]
+    pub listen: Vec<String>,
+    #[arg(long)]
+    pub connect: Vec<String>,
+    /// iceoryx2 run id.
+    #[arg(long, default_value = "bench")]
+    pub run_id: String,
+}
+
+/// One case's figures, as the receiving peer prints them.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct CaseResult {
+    pub transport: String,
+    pub sample: String,
+    pub bytes: usize,
+    pub sent: u64,
+    pub received: u64,
+    pub dropped_percent: f64,
+    pub p50_us: f64,
+    pub p99_us: f64,
+    pub max_us: f64,
+}
+
+/// One sense → actuate run's figures.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunResult {
+    pub placement: String,
+    pub outcome: String,
+    /// Over the agents: the median of their p50s and the largest p99 of truth stamp → Control
+    /// published, less the modelled perception latency (robot-agent's `pipeline_us`).
+    pub agent_pipeline_p50_us: f64,
+    pub agent_pipeline_p99_us: f64,
+    /// The launcher's truth stamp → Control received (polled every 2 ms: an upper bound).
+    pub launcher_truth_to_control_p50_us: f64,
+    pub launcher_truth_to_control_p99_us: f64,
+}
+
+/// Everything `caging-bridge bench` measured.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct BenchResults {
+    pub transport: String,
+    pub cases: Vec<CaseResult>,
+    pub runs: Vec<RunResult>,
+}
+
+const WARMUP_S: f64 = 1.0;
+
+/// Two network namespaces with a veth pair between them, removed on drop.
+struct VethPair {
+    names: [String; 2],
+}
+
+fn ip(args: &[&str]) -> anyhow::Result<()> {
+    let status = Command::new("ip").args(args).status()?;
+    anyhow::ensure!(status.success(), "ip {} failed: {status}", args.join(" "));
+    Ok(())
+}
+
+impl VethPair {
+    fn create() -> anyhow::Result<Self> {
+        let tag = format!("cgb{}", std::process::id());
+        let pair = Self {
+            names: [format!("{tag}a"), format!("{tag}b")],
+        };
+        let [a, b] = &pair.names;
+        ip(&["netns", "add", a])?;
+        ip(&["netns", "add", b])?;
+        ip(&[
+            "link", "add", "veth0", "netns", a, "type", "veth", "peer", "name", "veth0", "netns", b,
+        ])?;
+        for (ns, addr) in [(a, "10.78.0.1/24"), (b, "10.78.0.2/24")] {
+            ip(&["-n", ns, "addr", "add", addr, "dev", "veth0"])?;
+            ip(&["-n", ns, "link", "set", "veth0", "up"])?;
+            ip(&["-n", ns, "link", "set", "lo", "up"])?;
+        }
+        Ok(pair)
+    }
+}
+
+impl Drop for VethPair {
+    fn drop(&mut self) {
+        for ns in &self.names {
+            let _ = Command::new("ip").args(["netns", "del", ns]).status();
+        }
+    }
+}
+
+/// Runs every case and prints a table.
+pub fn run(args: BenchArgs) -> anyhow::Result<()> {
+    let exe = std::env::current_exe()?;
+    let pair = VethPair::create()
+        .map_err(|e| anyhow::anyhow!("cannot make the network namespaces (needs root): {e:#}"))?;
+    let mut results = Vec::new();
+    for sample in ["control", "world_state"] {
+        for transport in ["iceoryx2", "zenoh"] {
+            let result = case(&exe, &pair, transport, sample, &args)?;
+            println!(
+                "{:<9} {:<12} {:>5} B  p50 {:>8.1} µs  p99 {:>8.1} µs  max {:>9.1} µs  received {}/{} ({:.2} % dropped)",
+                result.transport,
+                result.sample,
+                result.bytes,
+                result.p50_us,
+                result.p99_us,
+                result.max_us,
+                result.received,
+                result.sent,
+                result.dropped_percent
+            );
+            results.push(result);
+        }
+    }
+    let mut runs = Vec::new();
+    if !args.no_runs {
+        for cross_host in [false, true] {
+            let run = sense_actuate(&exe, &pair, &args, cross_host)?;
+            println!(
+                "sense → actuate, {:<26} agents' pipeline p50 {:>8.1} µs  p99 {:>8.1} µs; \
+                 launcher truth → Control p50 {:>8.1} µs  p99 {:>8.1} µs ({})",
+                run.placement,
+                run.agent_pipeline_p50_us,
+                run.agent_pipeline_p99_us,
+                run.launcher_truth_to_control_p50_us,
+                run.launcher_truth_to_control_p99_us,
+                run.outcome
+            );
+            runs.push(run);
+        }
+    }
+    drop(pair);
+    if let Some(path) = args.json {
+        let all = BenchResults {
+            transport: "zenoh over TCP (veth)".to_string(),
+            cases: results,
+            runs,
+        };
+        std::fs::write(path, serde_json::to_vec_pretty(&all)?)?;
+    }
+    Ok(())
+}
+
+/// Runs the scenario on one host, or with its agents on the other side of the veth pair.
+fn sense_actuate(
+    exe: &Path,
+    pair: &VethPair,
+    args: &BenchArgs,
+    cross_host: bool,
+) -> anyhow::Result<RunResult> {
+    let caging = exe.with_file_name("caging");
+    anyhow::ensure!(
+        caging.is_file(),
+        "{} is missing: the sense → actuate runs need the launcher beside caging-bridge \
+         (cargo build --release), or pass --no-runs",
+        caging.display()
+    );
+    let robots = caging_runtime::Scenario::from_file(&args.scenario)?
+        .resolve()?
+        .robot_count();
+    let placement = if cross_host {
+        "agents on the other host"
+    } else {
+        "one host"
+    };
+    let work = args
+        .work_dir
+        .join(if cross_host { "two-hosts" } else { "one-host" });
+    let _ = std::fs::remove_dir_all(&work);
+    std::fs::create_dir_all(&work)?;
+    let work = std::fs::canonicalize(&work)?;
+    let (main_out, agents_out) = if cross_host {
+        let spec = format!("A=world-sim,vision-stub;B=robot-0..{}", robots - 1);
+        let run_id = format!("cgbench{}", std::process::id());
+        let [a, b] = &pair.names;
+        let host = |name: &str, ns: &str, listen: &str, connect: Option<&str>| {
+            let mut c = Command::new("ip");
+            c.args(["netns", "exec", ns, "sh", "-c"])
+                // A host of its own: private shared memory and /tmp in this mount namespace.
+                .arg("mount -t tmpfs cg-shm /dev/shm && mount -t tmpfs cg-tmp /tmp && exec \"$0\" \"$@\"")
+                .arg(&caging)
+                .arg("run")
+                .arg(&args.scenario)
+                .arg("--out")
+                .arg(work.join(name))
+                .args(["--hosts", &spec, "--host", name, "--run-id", &run_id, "--quiet"])
+                .args(["--zenoh-listen", listen]);
+            if let Some(peer) = connect {
+                c.args(["--zenoh-connect", peer]);
+            }
+            c.env("RUST_LOG", "warn").stdin(Stdio::null());
+            c
+        };
+        let mut agents = host("B", b, "tcp/10.78.0.2:7447", Some("tcp/10.78.0.1:7447")).spawn()?;
+        let main = host("A", a, "tcp/10.78.0.1:7447", None).status();
+        let agents = agents.wait()?;
+        let main = main?;
+        anyhow::ensure!(
+            agents.success(),
+            "the agents' host exited {agents} (see {})",
+            work.join("B").display()
+        );
+        // Exit 1 is an outcome (timeout, infeasible): the figures still stand.
+        anyhow::ensure!(
+            main.code().is_some_and(|c| c <= 1),
+            "the main host exited {main} (see {})",
+            work.join("A").display()
+        );
+        (work.join("A"), work.join("B"))
+    } else {
+        let status = Command::new(&caging)
+            .arg("run")
+            .arg(&args.scenario)
+            .arg("--out")
+            .arg(work.join("run"))
+            .arg("--quiet")
+            .env("RUST_LOG", "warn")
+            .stdin(Stdio::null())
+            .status()?;
+        anyhow::ensure!(
+            status.code().is_some_and(|c| c <= 1),
+            "caging run exited {status}"
+        );
+        (work.join("run"), work.join("run"))
+    };
+    let read = |path: PathBuf| -> anyhow::Result<serde_json::Value> {
+        let text = std::fs::read_to_string(&path)
+            .map_err(|e| anyhow::anyhow!("cannot read {}: {e}", path.display()))?;
+        Ok(serde_json::from_str(&text)?)
+    };
+    let report = read(main_out.join("report.json"))?;
+    let mut p50s = Vec::new();
+    let mut p99 = 0.0f64;
+    for i in 0..robots {
+        let stats = read(agents_out.join("agents").join(format!("robot-{i}.json")))?;
+        let pipeline = &stats["pipeline_us"];
+        if let (Some(p50), Some(q99)) = (pipeline["p50"].as_f64(), pipeline["p99"].as_f64()) {
+            p50s.push(p50);
+            p99 = p99.max(q99);
+        }
+    }
+    anyhow::ensure!(!p50s.is_empty(), "no agent wrote its pipeline figures");
+    p50s.sort_by(f64::total_cmp);
+    let launcher = &report["latency"]["truth_to_control_us"];
+    Ok(RunResult {
+        placement: placement.to_string(),
+        outcome: report["outcome"].as_str().unwrap_or("?").to_string(),
+        agent_pipeline_p50_us: p50s[p50s.len() / 2],
+        agent_pipeline_p99_us: p99,
+        launcher_truth_to_control_p50_us: launcher["p50"].as_f64().unwrap_or(f64::NAN),
+        launcher_truth_to_control_p99_us: launcher["p99"].as_f64().unwrap_or(f64::NAN),
+    })
+}
+
+fn case(
+    exe: &std::path::Path,
+    pair: &VethPair,
+    transport: &str,
+    sample: &str,
+    args: &BenchArgs,
+) -> anyhow::Result<CaseResult> {
+    let peer = |role: &str, netns: Option<&str>, endpoint: &[&str]| {
+        let mut c = match netns {
+            Some(ns) => {
+                let mut c = Command::new("ip");
+                c.args(["netns", "exec", ns]).arg(exe);
+                c
+            }
+            None => Command::new(exe),
+        };
+        c.args(["bench-peer", "--role", role, "--transport", transport])
+            .args(["--sample", sample])
+            .args(["--samples", &args.samples.to_string()])
+            .args(["--rate-hz", &args.rate_hz.to_string()])
+            .args([
+                "--run-id",
+                &format!("bench{}{}", std::process::id(), &sample[..1]),
+            ])
+            .args(endpoint)
+            .stdout(Stdio::piped());
+        c
+    };
+    let zenoh = transport == "zenoh";
+    let [a, b] = &pair.names;
+    let receiver = peer(
+        "receive",
+        zenoh.then_some(b.as_str()),
+        &["--listen", "tcp/10.78.0.2:7448"],
+    )
+    .spawn()?;
+    let mut sender = peer(
+        "send",
+        zenoh.then_some(a.as_str()),
+        &["--connect", "tcp/10.78.0.2:7448"],
+    )
+    .spawn()?;
+    let sent_ok = sender.wait()?.success();
+    let output = receiver.wait_with_output()?;
+    anyhow::ensure!(
+        sent_ok && output.status.success(),
+        "{transport} {sample}: a peer failed"
+    );
+    Ok(serde_json::from_slice(&output.stdout)?)
+}
+
+/// One end of one case.
+pub fn peer(args: PeerArgs) -> anyhow::Result<()> {
+    match (args.sample.as_str(), args.role.as_str()) {
+        ("control", "send") => send::<Control>(&args, Topic::Control(0), |v, seq, now| {
+            v.sequence = seq;
+            v.publish_stamp_ns = now;
+        }),
+        ("world_state", "send") => send::<WorldState>(&args, Topic::WorldState, |v, seq, now| {
+            v.tick = seq;
+            v.truth_stamp_ns = now;
+        }),
+        ("control", "receive") => receive::<Control>(&args, Topic::Control(0), |v| {
+            (v.sequence, v.publish_stamp_ns)
+        }),
+        ("world_state", "receive") => {
+            receive::<WorldState>(&args, Topic::WorldState, |v| (v.tick, v.truth_stamp_ns))
+        }
+        (sample, role) => anyhow::bail!("unknown case {sample} {role}"),
+    }
+}
+
+fn zero<T: Wire>() -> T {
+    // SAFETY: `Wire` types are plain integers and floats: all-zero bytes are a valid value.
+    unsafe { core::mem::zeroed() }
+}
+
+fn key(sample: &str) -> String {
+    format!("caging/bench/{sample}")
+}
+
+fn send<T: Wire>(
+    args: &PeerArgs,
+    topic: Topic,
+    stamp: impl Fn(&mut T, u64, u64),
+) -> anyhow::Result<()> {
+    let period = Duration::from_secs_f64(1.0 / args.rate_hz);
+    let warmup = (WARMUP_S * args.rate_hz) as u64;
+    let total = warmup + args.samples;
+    let mut value = zero::<T>();
+    let start = Instant::now();
+    let pace = |i: u64| {
+        let due = start + period.mul_f64(i as f64);
+        if let Some(wait) = due.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
+        }
+    };
+    if args.transport == "zenoh" {
+        let session = zenoh::open(zenoh_config(&args.listen, &args.connect)?)
+            .wait()
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let publisher = session
+            .declare_publisher(key(&args.sample))
+            .congestion_control(CongestionControl::Drop)
+            .express(true)
+            .wait()
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        // Start once the receiver is there: samples sent before would be lost, not late.
+        let connected_by = Instant::now() + Duration::from_secs(30);
+        while !publisher
+            .matching_status()
+            .wait()
+            .map_err(|e| anyhow::anyhow!("{e}"))?
+            .matching()
+        {
+            anyhow::ensure!(
+                Instant::now() < connected_by,
+                "the receiver never subscribed in 30 s"
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let header = T::layout().header();
+        let mut frame = Vec::new();
+        let start = Instant::now();
+        let pace = |i: u64| {
+            let due = start + period.mul_f64(i as f64);
+            if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
+            }
+        };
+        for i in 0..total {
+            pace(i);
+            stamp(&mut value, i, now_ns());
+            encode(&value, &header, &mut frame);
+            publisher
+                .put(frame.clone())
+                .wait()
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+        }
+        // The end marker: a frame with sequence u64::MAX.
+        std::thread::sleep(Duration::from_millis(200));
+        stamp(&mut value, u64::MAX, now_ns());
+        encode(&value, &header, &mut frame);
+        publisher
+            .put(frame)
+            .wait()
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        std::thread::sleep(Duration::from_millis(200));
+        session.close().wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+    } else {
+        let namespace = RunNamespace::new(&args.run_id)?;
+        let node = create_node(&namespace, "bench-send")?;
+        let publisher = Publisher::<T>::create(&node, &namespace, topic)?;
+        for i in 0..total {
+            pace(i);
+            stamp(&mut value, i, now_ns());
+            publisher.publish(&value)?;
+        }
+        for _ in 0..50 {
+            std::thread::sleep(Duration::from_millis(10));
+            stamp(&mut value, u64::MAX, now_ns());
+            publisher.publish(&value)?;
+        }
+    }
+    Ok(())
+}
+
+fn receive<T: Wire>(
+    args: &PeerArgs,
+    topic: Topic,
+    read: impl Fn(&T) -> (u64, u64) + Send + Sync + 'static,
+) -> anyhow::Result<()> {
+    let warmup = (WARMUP_S * args.rate_hz) as u64;
+    let latencies = Arc::new(Mutex::new(Vec::<u64>::with_capacity(args.samples as usize)));
+    let done = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let note = {
+        let latencies = Arc::clone(&latencies);
+        let done = Arc::clone(&done);
+        move |value: &T, now: u64| {
+            let (seq, stamp) = read(value);
+            if seq == u64::MAX {
+                done.store(true, std::sync::atomic::Ordering::Relaxed);
+            } else if seq >= warmup {
+                latencies
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .push(now.saturating_sub(stamp));
+            }
+        }
+    };
+    let deadline = Instant::now()
+        + Duration::from_secs_f64(WARMUP_S + args.samples as f64 / args.rate_hz + 30.0);
+    if args.transport == "zenoh" {
+        let session = zenoh::open(zenoh_config(&args.listen, &args.connect)?)
+            .wait()
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let layout = T::layout();
+        let header = layout.header();
+        let _subscriber = session
+            .declare_subscriber(key(&args.sample))
+            .callback(move |sample| {
+                let now = now_ns();
+                if let Ok(value) = decode::<T>(&sample.payload().to_bytes(), &layout, &header) {
+                    note(&value, now);
+                }
+            })
+            .wait()
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        while !done.load(std::sync::atomic::Ordering::Relaxed) && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    } else {
+        let namespace = RunNamespace::new(&args.run_id)?;
+        let node = create_node(&namespace, "bench-receive")?;
+        let mut subscriber = Subscriber::<T>::create_recording(
+            &node,
+            &namespace,
+            topic,
+            Limits::for_robots(u32::from(topic != Topic::WorldState)),
+        )?;
+        while !done.load(std::sync::atomic::Ordering::Relaxed) && Instant::now() < deadline {
+            match subscriber.next()? {
+                Some(value) => note(&value, now_ns()),
+                None => std::thread::yield_now(),
+            }
+        }
+        drop(subscriber);
+        drop(node);
+        let _ = caging_runtime::liveliness::remove_run(&namespace);
+    }
+    let latencies = latencies.lock().unwrap_or_else(|p| p.into_inner()).clone();
+    let mut histogram = Histogram::<u64>::new(3)?;
+    for ns in &latencies {
+        histogram.record(*ns)?;
+    }
+    let received = latencies.len() as u64;
+    let result = CaseResult {
+        transport: args.transport.clone(),
+        sample: args.sample.clone(),
+        bytes: size_of::<T>(),
+        sent: args.samples,
+        received,
+        dropped_percent: 100.0 * (args.samples.saturating_sub(received)) as f64
+            / args.samples as f64,
+        p50_us: histogram.value_at_quantile(0.5) as f64 / 1e3,
+        p99_us: histogram.value_at_quantile(0.99) as f64 / 1e3,
+        max_us: histogram.max() as f64 / 1e3,
+    };
+    println!("{}", serde_json::to_string(&result)?);
+    Ok(())
+}
