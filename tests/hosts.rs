@@ -186,6 +186,42 @@ fn bridge_binary() -> PathBuf {
     path
 }
 
+/// A host of its own: private shared memory and /tmp in this mount namespace. The checkout and
+/// its target directory stay visible where they are (the shared disk of real hosts), also when
+/// they lie under /tmp, as in a fresh clone in a temporary folder: each one in `CG_KEEP_DIRS`
+/// (colon-separated) is bound aside in the new /dev/shm before /tmp is covered, bound back at its
+/// own path on the new /tmp, and its aside mount point removed so /dev/shm is left empty.
+const PRIVATE_SHM_AND_TMP: &str = r#"set -e
+mount -t tmpfs cg-shm /dev/shm
+IFS=:
+i=0
+for d in $CG_KEEP_DIRS; do mkdir /dev/shm/.keep$i; mount --bind "$d" /dev/shm/.keep$i; i=$((i+1)); done
+mount -t tmpfs cg-tmp /tmp
+i=0
+for d in $CG_KEEP_DIRS; do
+  mkdir -p "$d"; mount --bind /dev/shm/.keep$i "$d"; umount /dev/shm/.keep$i; rmdir /dev/shm/.keep$i
+  i=$((i+1))
+done
+unset IFS CG_KEEP_DIRS
+exec "$0" "$@""#;
+
+/// The directories a host's launcher reads or writes that the private /tmp would hide: the
+/// checkout (scenarios) and the target directory (executables, run folders), where under /tmp.
+fn kept_under_tmp() -> String {
+    let target = Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .parent()
+        .expect("CARGO_TARGET_TMPDIR has a parent");
+    let checkout = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut kept: Vec<&Path> = Vec::new();
+    for dir in [checkout, target] {
+        if dir.starts_with("/tmp") && !kept.iter().any(|k| dir.starts_with(k)) {
+            kept.push(dir);
+        }
+    }
+    let kept: Vec<String> = kept.iter().map(|d| d.display().to_string()).collect();
+    kept.join(":")
+}
+
 /// What the three hosts left.
 struct Finished {
     report: Report,
@@ -221,8 +257,7 @@ fn run_on_three_hosts(
         let mut c = Command::new("ip");
         c.args(["netns", "exec", &net.ns(&host.to_lowercase())])
             .args(["sh", "-c"])
-            // A host of its own: private shared memory and /tmp in this mount namespace.
-            .arg("mount -t tmpfs cg-shm /dev/shm && mount -t tmpfs cg-tmp /tmp && exec \"$0\" \"$@\"")
+            .arg(PRIVATE_SHM_AND_TMP)
             .arg(env!("CARGO_BIN_EXE_caging"))
             .arg("run")
             .arg(&scenario)
@@ -236,7 +271,8 @@ fn run_on_three_hosts(
         if quiet {
             c.arg("--quiet");
         }
-        c.env("RUST_LOG", "warn")
+        c.env("CG_KEEP_DIRS", kept_under_tmp())
+            .env("RUST_LOG", "warn")
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::piped());
