@@ -15,6 +15,7 @@
 //! - [`margins`]: the band, slot radius and length thresholds derived from the geometry, the
 //!   team size and the perception error, and the closed-form feasibility test.
 //! - [`ring`]: the counter-clockwise order of the living robots about the object.
+//! - [`c_space`]: robot footprints and their C-obstacles, for the two checks below.
 //! - [`truth`]: exact translational caging from true poses, for monitoring (allocates).
 //! - [`se2`]: sound caging under rotation and translation from true poses, by orientation
 //!   slices (allocates).
@@ -72,6 +73,7 @@
 /// Largest team size any sample or fixed array in the workspace holds.
 pub const MAX_ROBOTS: usize = 64;
 
+pub mod c_space;
 pub mod closure;
 pub mod constraint;
 pub mod controller;

@@ -28,10 +28,10 @@
 //! the obstacles at every orientation, and an object the loop winds around at its true pose
 //! can never cross it. It costs O(n·l²) (l footprint vertices) and no union.
 
+use crate::c_space::{c_obstacle, footprint};
 use crate::constraint::{Pose, RobotShape};
 use crate::difference_body::DifferenceBody;
 use crate::polygon::ConvexPolygon;
-use crate::truth::{c_obstacle, footprint};
 use geo::{
     BoundingRect, Contains, Coord, Intersects, LineString, Point, Polygon, Rect, unary_union,
 };
