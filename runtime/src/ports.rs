@@ -506,15 +506,39 @@ impl<T: Sample> Subscriber<T> {
     }
 
     /// The newest valid sample received since the last call, if any, copied out of shared
-    /// memory and checked again as a copy, so what is checked is what is used whatever the
-    /// publisher does. Every sample is validated where it lies to be counted; older ones are
-    /// released uncopied, so only the newest valid one is copied.
+    /// memory and checked as a copy, so what is checked is what is used whatever the
+    /// publisher does. Older samples are validated where they lie (to be counted, and to keep
+    /// the newest valid one as a fallback) and released uncopied; the newest is copied first
+    /// and validated once, as the copy. Only when the newest fails is the fallback copied, and
+    /// its copy checked again.
     pub fn latest(&mut self) -> Result<Option<T>, ReceiveError> {
-        let Some(view) = self.latest_in_place()? else {
+        let topic = self.topic;
+        // The newest sample before the last one that passed in place.
+        let mut fallback = None;
+        while let Some(sample) = self
+            .inner
+            .receive()
+            .map_err(|source| ReceiveError { topic, source })?
+        {
+            // A connection that cannot be updated counts as "more to come": the sample is
+            // checked in place and the next `receive` reports the failure.
+            if self.inner.has_samples().unwrap_or(true) {
+                if self.check(sample.payload()) {
+                    fallback = Some(sample);
+                }
+                continue;
+            }
+            let value: T = *sample;
+            drop(sample);
+            if self.check(&value) {
+                return Ok(Some(value));
+            }
+        }
+        let Some(sample) = fallback else {
             return Ok(None);
         };
-        let value: T = *view;
-        drop(view);
+        let value: T = *sample;
+        drop(sample);
         match value.validate(&self.limits) {
             Ok(()) => Ok(Some(value)),
             Err(rejection) => {

@@ -115,8 +115,50 @@ fn twist(field: &'static str, twist: &Twist2, limits: &Limits) -> Result<(), Rej
     finite_within(field, twist.omega, limits.max_turn_rate_rps)
 }
 
-impl Validate for WorldState {
-    fn validate(&self, limits: &Limits) -> Result<(), Rejection> {
+/// One comparison per float, true only when `value` is finite and `|value| ≤ limit`: `abs()` of a
+/// NaN compares false, and an infinity exceeds any finite bound (`limit` is capped at
+/// `f64::MAX` so an infinite limit still rejects infinities, as [`finite_within`] does).
+#[inline(always)]
+fn within(value: f64, limit: f64) -> bool {
+    value.abs() <= limit.min(f64::MAX)
+}
+
+#[inline(always)]
+fn pose_within(pose: &Pose2, limits: &Limits) -> bool {
+    within(pose.x, limits.max_coordinate_m)
+        & within(pose.y, limits.max_coordinate_m)
+        & within(pose.theta, 1.0e6)
+}
+
+#[inline(always)]
+fn twist_within(twist: &Twist2, limits: &Limits) -> bool {
+    within(twist.vx, limits.max_speed_mps)
+        & within(twist.vy, limits.max_speed_mps)
+        & within(twist.omega, limits.max_turn_rate_rps)
+}
+
+impl WorldState {
+    /// The same verdict as [`Validate::validate`] without the reason, in one pass with no
+    /// early exit (`&`, not `&&`): every robot slot is a few comparisons the compiler can run
+    /// side by side. The loops receive a WorldState every tick and nearly all of them pass, so
+    /// the receive path asks this first and names the field only for a sample that fails.
+    fn plausible(&self, limits: &Limits) -> bool {
+        if self.robot_count != limits.robot_count || self.robot_count as usize > MAX_ROBOTS {
+            return false;
+        }
+        let mut ok = pose_within(&self.object_pose, limits)
+            & twist_within(&self.object_twist, limits)
+            & (self.object_at_goal <= 1);
+        for robot in self.robots() {
+            ok &= pose_within(&robot.pose, limits)
+                & twist_within(&robot.twist, limits)
+                & ((robot.alive | robot.present) <= 1);
+        }
+        ok
+    }
+
+    /// The first check that fails, in the order the fields are laid out.
+    fn first_rejection(&self, limits: &Limits) -> Result<(), Rejection> {
         robot_count(self.robot_count, limits)?;
         pose("object_pose", &self.object_pose, limits)?;
         twist("object_twist", &self.object_twist, limits)?;
@@ -128,6 +170,15 @@ impl Validate for WorldState {
             flag("robots[].present", robot.present)?;
         }
         Ok(())
+    }
+}
+
+impl Validate for WorldState {
+    fn validate(&self, limits: &Limits) -> Result<(), Rejection> {
+        if self.plausible(limits) {
+            return Ok(());
+        }
+        self.first_rejection(limits)
     }
 }
 
@@ -265,6 +316,91 @@ mod tests {
             w.validate(&limits),
             Err(Rejection::BadFlag { .. })
         ));
+    }
+
+    /// Sets float field `field` (0..6: the object's pose and twist; 6..: robot slots, six
+    /// floats each) of `w` to `value`.
+    fn set_float(w: &mut WorldState, field: usize, value: f64) {
+        let (pose, twist) = if field < 6 {
+            (&mut w.object_pose, &mut w.object_twist)
+        } else {
+            let robot = &mut w.robots[(field - 6) / 6];
+            (&mut robot.pose, &mut robot.twist)
+        };
+        match field % 6 {
+            0 => pose.x = value,
+            1 => pose.y = value,
+            2 => pose.theta = value,
+            3 => twist.vx = value,
+            4 => twist.vy = value,
+            _ => twist.omega = value,
+        }
+    }
+
+    #[test]
+    fn the_quick_world_state_verdict_agrees_with_the_named_check_for_every_field_and_value() {
+        let floats = [
+            0.0,
+            -1.0,
+            100.0,
+            100.5,
+            1.0e3,
+            1.0e3 + 0.5,
+            1.0e4,
+            -1.0e4 - 0.5,
+            1.0e6,
+            1.5e6,
+            f64::MAX,
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        let mut boundless = Limits::for_robots(3);
+        boundless.max_coordinate_m = f64::INFINITY;
+        boundless.max_speed_mps = f64::NAN;
+        let mut checked = 0;
+        for limits in [Limits::for_robots(3), boundless] {
+            let agree = |w: &WorldState| {
+                assert_eq!(
+                    w.plausible(&limits),
+                    w.first_rejection(&limits).is_ok(),
+                    "{limits:?}: {:?}",
+                    w.first_rejection(&limits)
+                );
+            };
+            // The header and robots 0..3 are checked; slot 5 lies beyond robot_count.
+            for field in (0..6 + 3 * 6).chain(6 + 5 * 6..6 + 6 * 6) {
+                for value in floats {
+                    let mut w = world(3);
+                    set_float(&mut w, field, value);
+                    agree(&w);
+                    checked += 1;
+                }
+            }
+            for value in [0u8, 1, 2, 255] {
+                for robot in [0, 2, 5] {
+                    let mut w = world(3);
+                    w.robots[robot].alive = value;
+                    agree(&w);
+                    let mut w = world(3);
+                    w.robots[robot].present = value;
+                    agree(&w);
+                }
+                let mut w = world(3);
+                w.object_at_goal = value;
+                agree(&w);
+            }
+            for count in [0, 2, 3, 4, 64, 65, u32::MAX] {
+                let mut w = world(3);
+                w.robot_count = count;
+                agree(&w);
+            }
+        }
+        assert_eq!(checked, 2 * 30 * floats.len());
+        // The cases above include failures of every kind, not only passes.
+        let mut w = world(3);
+        set_float(&mut w, 6 + 2 * 6 + 4, f64::NAN);
+        assert!(!w.plausible(&Limits::for_robots(3)));
     }
 
     #[test]
