@@ -10,10 +10,9 @@ use std::time::Duration;
 use caging_runtime::alloc_count::{
     CountingAllocator, allocations_during, assert_counter_sees_allocations,
 };
-use caging_runtime::liveliness;
-use caging_runtime::{
-    Limits, Publisher, RtConfig, RtLoop, RunNamespace, Subscriber, Topic, WorldState, create_node,
-};
+use caging_runtime::{RtConfig, RtLoop, WorldState};
+
+mod common;
 
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;
@@ -22,18 +21,7 @@ static GLOBAL: CountingAllocator = CountingAllocator;
 fn loop_cycles_with_publish_and_receive_allocate_nothing() {
     assert_counter_sees_allocations();
 
-    let namespace = RunNamespace::new(&RunNamespace::generate_run_id()).unwrap();
-    {
-        let node = create_node(&namespace, "alloc-test").unwrap();
-        let publisher =
-            Publisher::<WorldState>::create(&node, &namespace, Topic::WorldState).unwrap();
-        let mut subscriber = Subscriber::<WorldState>::create(
-            &node,
-            &namespace,
-            Topic::WorldState,
-            Limits::for_robots(3),
-        )
-        .unwrap();
+    common::with_world_ports("alloc-test", |publisher, subscriber| {
         let (telemetry_tx, telemetry_rx) = crossbeam_channel::bounded(64);
         let mut rt = RtLoop::new(RtConfig::new(
             Duration::from_micros(500),
@@ -88,6 +76,5 @@ fn loop_cycles_with_publish_and_receive_allocate_nothing() {
         );
         assert_eq!(received, 1000);
         assert_eq!(rt.stats().cycles, 1050);
-    }
-    liveliness::remove_run(&namespace).unwrap();
+    });
 }

@@ -2,7 +2,9 @@
 //! samples where they lie in shared memory; invalid ones are counted and never lent; the
 //! copying `latest` still returns the newest valid sample.
 
-use caging_runtime::{Limits, Publisher, RunNamespace, Subscriber, Topic, WorldState, create_node};
+mod common;
+
+use caging_runtime::{Publisher, Subscriber, WorldState};
 
 fn state(tick: u64) -> WorldState {
     let mut w = WorldState::ZERO;
@@ -18,25 +20,8 @@ fn corrupt(tick: u64) -> WorldState {
     w
 }
 
-/// Runs `body` with a publisher and a subscriber on WorldState in a fresh run, then checks
-/// that the run leaves nothing in /dev/shm.
 fn with_ports(body: impl FnOnce(&Publisher<WorldState>, &mut Subscriber<WorldState>)) {
-    let namespace = RunNamespace::new(&RunNamespace::generate_run_id()).unwrap();
-    {
-        let node = create_node(&namespace, "receive-in-place").unwrap();
-        let publisher =
-            Publisher::<WorldState>::create(&node, &namespace, Topic::WorldState).unwrap();
-        let mut subscriber = Subscriber::<WorldState>::create(
-            &node,
-            &namespace,
-            Topic::WorldState,
-            Limits::for_robots(3),
-        )
-        .unwrap();
-        body(&publisher, &mut subscriber);
-    }
-    caging_runtime::liveliness::remove_run(&namespace).unwrap();
-    assert!(caging_runtime::liveliness::shm_entries(&namespace).is_empty());
+    common::with_world_ports("receive-in-place", body);
 }
 
 #[test]

@@ -1,10 +1,41 @@
-//! The task the drivers' allocation tests run: echoes the tick it received, and opens and closes
-//! the allocation-counting window on the loop thread at two chosen cycles.
+//! What several of the runtime's tests share: a WorldState publisher and subscriber in a run of
+//! their own ([`with_world_ports`]), and the task the drivers' allocation tests run
+//! ([`EchoTask`]).
+#![allow(dead_code)] // each test binary uses a different part
 
 use caging_runtime::alloc_count::{Allocations, Window};
-use caging_runtime::{CycleContext, Task, WorldState};
+use caging_runtime::{
+    CycleContext, Limits, Publisher, RunNamespace, Subscriber, Task, Topic, WorldState,
+    create_node, liveliness,
+};
 
-/// Turns counting on at cycle `count_from` and off at `count_to`, on the loop thread.
+/// Runs `body` with a publisher and a subscriber (limits for 3 robots) on WorldState, on a node
+/// named `node` in a fresh run, then checks that the run leaves nothing in /dev/shm.
+pub fn with_world_ports<R>(
+    node: &str,
+    body: impl FnOnce(&Publisher<WorldState>, &mut Subscriber<WorldState>) -> R,
+) -> R {
+    let namespace = RunNamespace::new(&RunNamespace::generate_run_id()).unwrap();
+    let result = {
+        let node = create_node(&namespace, node).unwrap();
+        let publisher =
+            Publisher::<WorldState>::create(&node, &namespace, Topic::WorldState).unwrap();
+        let mut subscriber = Subscriber::<WorldState>::create(
+            &node,
+            &namespace,
+            Topic::WorldState,
+            Limits::for_robots(3),
+        )
+        .unwrap();
+        body(&publisher, &mut subscriber)
+    };
+    liveliness::remove_run(&namespace).unwrap();
+    assert!(liveliness::shm_entries(&namespace).is_empty());
+    result
+}
+
+/// The task the drivers' allocation tests run: echoes the tick it received, and turns
+/// allocation counting on at cycle `count_from` and off at `count_to`, on the loop thread.
 pub struct EchoTask {
     cycle: u64,
     count_from: u64,
