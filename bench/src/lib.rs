@@ -44,8 +44,8 @@ pub struct BenchArgs {
     /// Samples per transport case (overrides the --quick / full default). For tests.
     #[arg(long, hide = true)]
     pub samples: Option<u64>,
-    /// Comma-separated sections to run: transport, sense, loops, step, group, cross_host
-    /// (default: all).
+    /// Comma-separated sections to run: transport, sense, sense8, loops, step, group,
+    /// cross_host (default: all).
     #[arg(long, hide = true, value_delimiter = ',')]
     pub sections: Vec<String>,
 }
@@ -73,6 +73,8 @@ pub struct BenchReport {
     /// p50 ratios at the pose and control sample sizes (ours / other; < 1 means ours is faster).
     pub ratios: Vec<Ratio>,
     pub sense_to_actuate: Vec<SenseResult>,
+    /// Issue 18's n = 8 sense figures with event-driven agents, next to their goals.
+    pub sense_n8: Vec<SenseResult>,
     pub loops: Vec<LoopResult>,
     pub control_step: Vec<ControlStepResult>,
     /// The whole group's CPU per simulated second (realtime).
@@ -125,6 +127,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<i32> {
         transport: Vec::new(),
         ratios: Vec::new(),
         sense_to_actuate: Vec::new(),
+        sense_n8: Vec::new(),
         loops: Vec::new(),
         control_step: Vec::new(),
         group: Vec::new(),
@@ -141,6 +144,10 @@ pub fn run(args: BenchArgs) -> anyhow::Result<i32> {
     if wants(&args, "sense") {
         eprintln!("bench: sense to actuate (real process group)");
         report.sense_to_actuate = loops::sense_to_actuate(args.quick, &out)?;
+    }
+    if wants(&args, "sense8") {
+        eprintln!("bench: sense to actuate at n = 8, event-driven agents, against the goals");
+        report.sense_n8 = loops::sense_n8(args.quick, &out)?;
     }
     if wants(&args, "loops") {
         eprintln!("bench: agent loops at 1 kHz, 200 µs budget");
@@ -253,6 +260,9 @@ fn print_table(r: &BenchReport) {
             }
         }
     }
+    if !r.sense_n8.is_empty() {
+        print_sense_n8(&r.sense_n8);
+    }
     if !r.loops.is_empty() {
         println!("\n== agent loops, 1 kHz, 200 µs budget (worst agent, µs) ==");
         println!(
@@ -315,6 +325,54 @@ fn print_table(r: &BenchReport) {
     println!("\nwall time {:.0} s", r.wall_time_s);
 }
 
+/// The n = 8 figures, each beside its goal: estimate publish → Control publish (worst agent's
+/// p99) against 100 µs plus the worst compute p99, and truth → Control received by world-sim
+/// (p99) less the modelled latency against one world tick plus 200 µs. The goals are for the
+/// event-driven agents; the periodic run is there to compare.
+fn print_sense_n8(results: &[SenseResult]) {
+    println!("\n== sense to actuate at n = 8 against issue 18's goals (µs, p99) ==");
+    println!(
+        "{:<10} {:<8} {:>9} {:>8} {:>9} {:>5} {:>12} {:>9} {:>5} {:>8} {:>11}",
+        "variant",
+        "trigger",
+        "est>ctl",
+        "compute",
+        "goal",
+        "met",
+        "truth>ctl-lat",
+        "goal",
+        "met",
+        "samples",
+        "agent-pipe"
+    );
+    let opt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.0}"));
+    let met = |value: Option<f64>, goal: Option<f64>| match (value, goal) {
+        (Some(v), Some(g)) if v <= g => "yes",
+        (Some(_), Some(_)) => "no",
+        _ => "-",
+    };
+    for s in results {
+        let truth = (s.samples > 0).then_some(s.p99_minus_latency_us);
+        println!(
+            "{:<10} {:<8} {:>9} {:>8} {:>9} {:>5} {:>12} {:>9.0} {:>5} {:>8} {:>11}",
+            s.variant,
+            s.trigger,
+            opt(s.estimate_to_control_p99_us),
+            opt(s.agent_compute_p99_us),
+            opt(s.estimate_to_control_goal_us),
+            met(s.estimate_to_control_p99_us, s.estimate_to_control_goal_us),
+            opt(truth),
+            s.truth_to_control_goal_us,
+            met(truth, Some(s.truth_to_control_goal_us)),
+            s.samples,
+            opt(s.agent_pipeline_p99_us)
+        );
+        if let Some(e) = &s.error {
+            println!("    error: {e}");
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -330,7 +388,7 @@ mod tests {
 
     #[test]
     fn no_section_list_runs_every_section() {
-        for section in ["transport", "sense", "loops", "step", "group"] {
+        for section in ["transport", "sense", "sense8", "loops", "step", "group"] {
             assert!(wants(&args(&[]), section));
         }
     }

@@ -39,6 +39,8 @@ pub struct SenseResult {
     pub estimate_to_control_p99_us: Option<f64>,
     /// Worst agent's p99 of truth → Control publish less the modelled latency (µs).
     pub agent_pipeline_p99_us: Option<f64>,
+    /// Worst agent's p99 of its compute per cycle (µs).
+    pub agent_compute_p99_us: Option<f64>,
     pub period_ms: f64,
     pub configured_latency_ms: f64,
     pub camera_rate_hz: f64,
@@ -50,6 +52,12 @@ pub struct SenseResult {
     pub p99_minus_latency_us: f64,
     /// Goal: p99 within one agent period plus 200 µs (after the configured latency).
     pub goal_us: f64,
+    /// Issue 18's goal for `estimate_to_control_p99_us` at n = 8 with event-driven agents:
+    /// 100 µs plus the worst agent's compute p99.
+    pub estimate_to_control_goal_us: Option<f64>,
+    /// Issue 18's goal for `p99_minus_latency_us` at n = 8 with event-driven agents: one world
+    /// tick (world-sim takes the command on its next tick) plus 200 µs.
+    pub truth_to_control_goal_us: f64,
     pub run_dir: String,
     pub outcome: String,
     pub error: Option<String>,
@@ -165,66 +173,106 @@ pub fn sense_to_actuate(quick: bool, out: &Path) -> anyhow::Result<Vec<SenseResu
             ("pipeline", AgentTrigger::Estimate),
             ("pipeline", AgentTrigger::Period),
         ] {
-            let mut s = base(index, secs)?;
-            s.agents.trigger = trigger;
-            let trigger_name = trigger_name(trigger);
-            if variant == "pipeline" {
-                // No modelled camera delay, a frame every physics tick: what is left is the
-                // chain of processes and their wake-ups.
-                s.perception.latency_ms = 0.0;
-                s.perception.rate_hz = s.world.rate_hz;
-            }
-            let resolved = s.resolve().context("resolving the bench scenario")?;
-            let n = resolved.robot_count();
-            let latency_ms = resolved.latency_ticks as f64 * 1e3 / s.world.rate_hz;
-            let period_ms = resolved
-                .agent_timing
-                .iter()
-                .map(|t| t.period_ms)
-                .fold(0.0, f64::max);
-            let dir = out.join(format!("sense-{}-{variant}-{trigger_name}", s.name));
-            eprintln!("  sense n = {n} {variant} trigger {trigger_name} ({secs} s)");
-            let mut r = SenseResult {
-                scenario: s.name.clone(),
-                n,
-                variant: variant.into(),
-                trigger: trigger_name.into(),
-                estimate_to_control_p99_us: None,
-                agent_pipeline_p99_us: None,
-                period_ms,
-                configured_latency_ms: latency_ms,
-                camera_rate_hz: s.perception.rate_hz,
-                world_rate_hz: s.world.rate_hz,
-                samples: 0,
-                p50_us: 0.0,
-                p99_us: 0.0,
-                max_us: 0.0,
-                p99_minus_latency_us: 0.0,
-                goal_us: period_ms * 1e3 + 200.0,
-                run_dir: dir.display().to_string(),
-                outcome: String::new(),
-                error: None,
-            };
-            match run_scenario(&s, &dir) {
-                Ok(report) => {
-                    let lat = &report["latency"];
-                    r.samples = lat["samples"].as_u64().unwrap_or(0);
-                    r.p50_us = f(lat, &["truth_to_control_us", "p50"]);
-                    r.p99_us = f(lat, &["truth_to_control_us", "p99"]);
-                    r.max_us = f(lat, &["truth_to_control_us", "max"]);
-                    r.p99_minus_latency_us = r.p99_us - latency_ms * 1e3;
-                    r.outcome = report["outcome"].as_str().unwrap_or("").into();
-                    r.error = run_error(&report, &dir);
-                    let agents = agent_stats(&dir, n);
-                    r.estimate_to_control_p99_us = worst(&agents, "estimate_to_control_us");
-                    r.agent_pipeline_p99_us = worst(&agents, "pipeline_us");
-                }
-                Err(e) => r.error = Some(format!("{e:#}")),
-            }
-            results.push(r);
+            results.push(sense_case(index, variant, trigger, secs, out)?);
         }
     }
     Ok(results)
+}
+
+/// The n = 8 figures of issue 18 alone (`--sections sense8`): hexagon-8-diffdrive with
+/// event-driven agents, at the shipped perception model and with it removed, and the periodic
+/// agents beside them. Longer runs than `sense` at one team size, so the p99s rest on more
+/// samples and the section still ends in a couple of minutes.
+pub fn sense_n8(quick: bool, out: &Path) -> anyhow::Result<Vec<SenseResult>> {
+    let secs = if quick { 8.0 } else { 20.0 };
+    let index = SCENARIOS
+        .iter()
+        .position(|(name, _)| *name == "hexagon-8-diffdrive")
+        .expect("hexagon-8-diffdrive is embedded");
+    let out = out.join("sense8");
+    let mut results = Vec::new();
+    for (variant, trigger) in [
+        ("configured", AgentTrigger::Estimate),
+        ("pipeline", AgentTrigger::Estimate),
+        ("configured", AgentTrigger::Period),
+    ] {
+        results.push(sense_case(index, variant, trigger, secs, &out)?);
+    }
+    Ok(results)
+}
+
+/// One sense-to-actuate run: `variant` is `configured` or `pipeline` (no modelled camera
+/// delay, a frame every physics tick).
+fn sense_case(
+    index: usize,
+    variant: &str,
+    trigger: AgentTrigger,
+    secs: f64,
+    out: &Path,
+) -> anyhow::Result<SenseResult> {
+    let mut s = base(index, secs)?;
+    s.agents.trigger = trigger;
+    let trigger_name = trigger_name(trigger);
+    if variant == "pipeline" {
+        // No modelled camera delay, a frame every physics tick: what is left is the chain of
+        // processes and their wake-ups.
+        s.perception.latency_ms = 0.0;
+        s.perception.rate_hz = s.world.rate_hz;
+    }
+    let resolved = s.resolve().context("resolving the bench scenario")?;
+    let n = resolved.robot_count();
+    let latency_ms = resolved.latency_ticks as f64 * 1e3 / s.world.rate_hz;
+    let period_ms = resolved
+        .agent_timing
+        .iter()
+        .map(|t| t.period_ms)
+        .fold(0.0, f64::max);
+    let world_tick_us = 1e6 / s.world.rate_hz;
+    let dir = out.join(format!("sense-{}-{variant}-{trigger_name}", s.name));
+    eprintln!("  sense n = {n} {variant} trigger {trigger_name} ({secs} s)");
+    let mut r = SenseResult {
+        scenario: s.name.clone(),
+        n,
+        variant: variant.into(),
+        trigger: trigger_name.into(),
+        estimate_to_control_p99_us: None,
+        agent_pipeline_p99_us: None,
+        agent_compute_p99_us: None,
+        period_ms,
+        configured_latency_ms: latency_ms,
+        camera_rate_hz: s.perception.rate_hz,
+        world_rate_hz: s.world.rate_hz,
+        samples: 0,
+        p50_us: 0.0,
+        p99_us: 0.0,
+        max_us: 0.0,
+        p99_minus_latency_us: 0.0,
+        goal_us: period_ms * 1e3 + 200.0,
+        estimate_to_control_goal_us: None,
+        truth_to_control_goal_us: world_tick_us + 200.0,
+        run_dir: dir.display().to_string(),
+        outcome: String::new(),
+        error: None,
+    };
+    match run_scenario(&s, &dir) {
+        Ok(report) => {
+            let lat = &report["latency"];
+            r.samples = lat["samples"].as_u64().unwrap_or(0);
+            r.p50_us = f(lat, &["truth_to_control_us", "p50"]);
+            r.p99_us = f(lat, &["truth_to_control_us", "p99"]);
+            r.max_us = f(lat, &["truth_to_control_us", "max"]);
+            r.p99_minus_latency_us = r.p99_us - latency_ms * 1e3;
+            r.outcome = report["outcome"].as_str().unwrap_or("").into();
+            r.error = run_error(&report, &dir);
+            let agents = agent_stats(&dir, n);
+            r.estimate_to_control_p99_us = worst(&agents, &["estimate_to_control_us"]);
+            r.agent_pipeline_p99_us = worst(&agents, &["pipeline_us"]);
+            r.agent_compute_p99_us = worst(&agents, &["loop_summary", "compute_us"]);
+            r.estimate_to_control_goal_us = r.agent_compute_p99_us.map(|c| c + 100.0);
+        }
+        Err(e) => r.error = Some(format!("{e:#}")),
+    }
+    Ok(r)
 }
 
 fn trigger_name(trigger: AgentTrigger) -> &'static str {
@@ -244,11 +292,14 @@ fn agent_stats(dir: &Path, n: usize) -> Vec<Value> {
         .collect()
 }
 
-/// The largest p99 of `field` over the agents that recorded it.
-fn worst(agents: &[Value], field: &str) -> Option<f64> {
+/// The largest p99 of the percentiles at `path` over the agents that recorded them.
+fn worst(agents: &[Value], path: &[&str]) -> Option<f64> {
     agents
         .iter()
-        .filter_map(|a| a[field]["p99"].as_f64())
+        .filter_map(|a| {
+            let field = path.iter().fold(a, |v, p| &v[*p]);
+            field["p99"].as_f64()
+        })
         .reduce(f64::max)
 }
 

@@ -1183,8 +1183,61 @@ fn run_crossbeam(mode: Mode, payload: Payload, samples: u64) -> anyhow::Result<M
     m
 }
 
+/// The cases the headline ratios compare (ours, ours-copy and raw iceoryx2 at one sample
+/// size and mode) run in this many rounds, in turn, and each case's rounds are pooled: a load
+/// that changes during the bench then weighs on all three alike, instead of on whichever ran
+/// while it lasted.
+const ROUNDS: u64 = 5;
+const INTERLEAVED: [Transport; 3] = [Transport::Ours, Transport::OursCopy, Transport::Iceoryx2];
+
+/// `INTERLEAVED`'s cases at `mode` and `payload`, run round by round in turn (the first of
+/// each round rotates), `samples` in all for each.
+fn run_iox_interleaved(
+    mode: Mode,
+    payload: Payload,
+    samples: u64,
+) -> anyhow::Result<[Measured; INTERLEAVED.len()]> {
+    let per_round = (samples / ROUNDS).max(10);
+    let mut pooled: [Option<Measured>; INTERLEAVED.len()] = Default::default();
+    for round in 0..ROUNDS as usize {
+        for k in 0..INTERLEAVED.len() {
+            let i = (round + k) % INTERLEAVED.len();
+            let m = run_iox(INTERLEAVED[i], mode, payload, per_round).with_context(|| {
+                format!(
+                    "bench {} {} {} (round {round})",
+                    INTERLEAVED[i].name(),
+                    mode.name(),
+                    payload.arg()
+                )
+            })?;
+            match &mut pooled[i] {
+                Some(p) => {
+                    p.hist.add(&m.hist)?;
+                    p.lost += m.lost;
+                }
+                slot @ None => *slot = Some(m),
+            }
+        }
+    }
+    Ok(pooled.map(|m| m.expect("ROUNDS > 0 fills every case")))
+}
+
 /// Every case: both modes; ours at the two sample sizes; the others over the sweep too.
 pub fn run_all(samples: u64) -> anyhow::Result<Vec<TransportResult>> {
+    let mut interleaved = Vec::new();
+    for mode in [Mode::Poll, Mode::Wait] {
+        for payload in [Payload::Control, Payload::WorldState] {
+            eprintln!(
+                "  ours, ours-copy, iceoryx2 {} {}: {ROUNDS} rounds in turn",
+                mode.name(),
+                payload.arg()
+            );
+            let measured = run_iox_interleaved(mode, payload, samples)?;
+            for (transport, m) in INTERLEAVED.into_iter().zip(measured) {
+                interleaved.push((transport, mode, payload, Some(m)));
+            }
+        }
+    }
     let mut sweep = vec![Payload::Control, Payload::WorldState];
     let mut bytes = 64;
     while bytes <= 1 << 20 {
@@ -1213,7 +1266,12 @@ pub fn run_all(samples: u64) -> anyhow::Result<Vec<TransportResult>> {
                 } else {
                     samples
                 };
+                let pooled = interleaved
+                    .iter_mut()
+                    .find(|(t, m, p, _)| (*t, *m, *p) == (transport, mode, payload))
+                    .and_then(|case| case.3.take());
                 let measured = match transport {
+                    _ if pooled.is_some() => Ok(pooled),
                     Transport::Ours | Transport::OursCopy | Transport::Iceoryx2 => {
                         run_iox(transport, mode, payload, n).map(Some)
                     }
