@@ -8,6 +8,7 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use caging_runtime::clock::monotonic_ns;
+use caging_runtime::lockstep::{self, Waker};
 use caging_runtime::scenario::PerceptionMode;
 use caging_runtime::{
     Estimate, Limits, Publisher, RunNamespace, Subscriber, Topic, WorldState, create_node,
@@ -89,6 +90,8 @@ fn estimates_cross_processes_with_the_configured_latency_and_the_run_leaves_noth
         .arg(&run_id)
         // Robot 1's estimates are corrupted for the whole test.
         .args(["--corrupt", "1@0:1000"])
+        // The "running" line below says its ports are open.
+        .env("RUST_LOG", "info")
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(std::fs::File::create(&log_path).unwrap())
@@ -96,42 +99,71 @@ fn estimates_cross_processes_with_the_configured_latency_and_the_run_leaves_noth
         .unwrap();
     let mut reaper = Reaper(Some(child));
     let log = || std::fs::read_to_string(&log_path).unwrap_or_default();
+    let start = Instant::now();
+    let watchdog = Duration::from_secs(60);
+    let mut alive = |what: &str, count: usize| {
+        assert!(
+            start.elapsed() < watchdog,
+            "watchdog: {what} ({count} estimates) after {:?}; stub log:\n{}",
+            start.elapsed(),
+            log()
+        );
+        if let Some(status) = reaper.0.as_mut().unwrap().try_wait().unwrap() {
+            panic!("vision-stub exited early ({status}); log:\n{}", log());
+        }
+    };
+    // Its WorldState subscriber exists once it says it runs, so it misses no tick from the
+    // first on.
+    while !log().contains("vision-stub running") {
+        alive("waiting for the stub to start", 0);
+        std::thread::sleep(Duration::from_millis(10));
+    }
 
     {
         let node = create_node(&ns, "test-world").unwrap();
         let world = Publisher::<WorldState>::create(&node, &ns, Topic::WorldState).unwrap();
+        let wake_stub = Waker::open(&node, &ns, lockstep::VISION_PARTICIPANT).unwrap();
         let limits = Limits::for_robots(n as u32);
         let mut est0 =
             Subscriber::<Estimate>::create(&node, &ns, Topic::Estimate(0), limits).unwrap();
         let mut est1 =
             Subscriber::<Estimate>::create(&node, &ns, Topic::Estimate(1), limits).unwrap();
 
-        // Publish truth at 500 Hz (the stub polls at 1 kHz, so no tick overflows its buffer);
-        // stop once enough estimates arrived, or fail at the watchdog.
+        // Publish truth at 500 Hz and wake the stub after each tick, as world-sim does. The
+        // stub buffers 4 WorldStates, so a loaded machine that stalls it for longer would drop
+        // ticks a frame needs: after each frame's due tick (every 10th), nothing more is
+        // published until that frame's estimate is back. Every frame's truth is then the
+        // previous due tick, which the stub has taken in. Frame 1's truth is tick 0, the one
+        // tick no estimate confirms: should the stub have lost it, frame 1 never comes, and
+        // tick 10 waits only so long before the run goes on.
+        let first_frame_wait = Duration::from_secs(5);
         let mut stamps: Vec<u64> = Vec::new();
         let mut received: Vec<Estimate> = Vec::new();
-        let start = Instant::now();
-        let watchdog = Duration::from_secs(30);
         let mut next = Instant::now();
         while received.len() < 30 {
-            assert!(
-                start.elapsed() < watchdog,
-                "watchdog: {} estimates after {:?}; stub log:\n{}",
-                received.len(),
-                start.elapsed(),
-                log()
-            );
-            if let Some(status) = reaper.0.as_mut().unwrap().try_wait().unwrap() {
-                panic!("vision-stub exited early ({status}); log:\n{}", log());
-            }
+            alive("publishing truth", received.len());
             let tick = stamps.len() as u64;
             let mut w = truth_at(tick, n);
             w.truth_stamp_ns = monotonic_ns();
             stamps.push(w.truth_stamp_ns);
             world.publish(&w).unwrap();
-            est0.for_each(|e| received.push(*e)).unwrap();
-            est1.for_each(|_| {}).unwrap();
+            wake_stub.wake();
+            let due = tick >= latency && tick.is_multiple_of(10);
+            let before = received.len();
+            let waited_from = Instant::now();
+            loop {
+                est0.for_each(|e| received.push(*e)).unwrap();
+                est1.for_each(|_| {}).unwrap();
+                let back = received.len() > before;
+                let gave_up = received.is_empty() && waited_from.elapsed() > first_frame_wait;
+                if !due || back || gave_up {
+                    break;
+                }
+                alive(&format!("waiting for the frame due at tick {tick}"), before);
+                std::thread::sleep(Duration::from_millis(1));
+            }
             next += Duration::from_millis(2);
+            next = next.max(Instant::now());
             std::thread::sleep(next.saturating_duration_since(Instant::now()));
         }
 
