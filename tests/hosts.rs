@@ -9,6 +9,10 @@
 //! bounds are realtime properties on a loaded machine, so they are reported, not asserted.
 
 mod common;
+// A host of its own (private /dev/shm and /tmp), shared with `caging-bridge bench`: that crate
+// links Zenoh, which this package must not, so the file is included rather than depended on.
+#[path = "../bridge/src/private_host.rs"]
+mod private_host;
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -21,6 +25,7 @@ use caging::hosts::HostSummary;
 use caging::report::{Outcome, Report};
 use caging_runtime::clock::monotonic_ns;
 use common::*;
+use private_host::{KEEP_DIRS_VAR, PRIVATE_SHM_AND_TMP, kept_under_tmp};
 
 const SAFE_STOP: u64 = 4;
 
@@ -186,40 +191,13 @@ fn bridge_binary() -> PathBuf {
     path
 }
 
-/// A host of its own: private shared memory and /tmp in this mount namespace. The checkout and
-/// its target directory stay visible where they are (the shared disk of real hosts), also when
-/// they lie under /tmp, as in a fresh clone in a temporary folder: each one in `CG_KEEP_DIRS`
-/// (colon-separated) is bound aside in the new /dev/shm before /tmp is covered, bound back at its
-/// own path on the new /tmp, and its aside mount point removed so /dev/shm is left empty.
-const PRIVATE_SHM_AND_TMP: &str = r#"set -e
-mount -t tmpfs cg-shm /dev/shm
-IFS=:
-i=0
-for d in $CG_KEEP_DIRS; do mkdir /dev/shm/.keep$i; mount --bind "$d" /dev/shm/.keep$i; i=$((i+1)); done
-mount -t tmpfs cg-tmp /tmp
-i=0
-for d in $CG_KEEP_DIRS; do
-  mkdir -p "$d"; mount --bind /dev/shm/.keep$i "$d"; umount /dev/shm/.keep$i; rmdir /dev/shm/.keep$i
-  i=$((i+1))
-done
-unset IFS CG_KEEP_DIRS
-exec "$0" "$@""#;
-
-/// The directories a host's launcher reads or writes that the private /tmp would hide: the
+/// The directories a host's launcher reads or writes that its private /tmp would hide: the
 /// checkout (scenarios) and the target directory (executables, run folders), where under /tmp.
-fn kept_under_tmp() -> String {
+fn kept_dirs() -> String {
     let target = Path::new(env!("CARGO_TARGET_TMPDIR"))
         .parent()
         .expect("CARGO_TARGET_TMPDIR has a parent");
-    let checkout = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let mut kept: Vec<&Path> = Vec::new();
-    for dir in [checkout, target] {
-        if dir.starts_with("/tmp") && !kept.iter().any(|k| dir.starts_with(k)) {
-            kept.push(dir);
-        }
-    }
-    let kept: Vec<String> = kept.iter().map(|d| d.display().to_string()).collect();
-    kept.join(":")
+    kept_under_tmp(&[Path::new(env!("CARGO_MANIFEST_DIR")), target])
 }
 
 /// What the three hosts left.
@@ -271,7 +249,7 @@ fn run_on_three_hosts(
         if quiet {
             c.arg("--quiet");
         }
-        c.env("CG_KEEP_DIRS", kept_under_tmp())
+        c.env(KEEP_DIRS_VAR, kept_dirs())
             .env("RUST_LOG", "warn")
             .stdin(Stdio::null())
             .stdout(Stdio::null())
@@ -359,7 +337,7 @@ fn run_on_three_hosts(
     let bridges = [&a, &b, &c]
         .iter()
         .map(|l| {
-            let path = caging::hosts::bridge_stats_path(&l.out, l.host);
+            let path = caging::placement::bridge_stats_path(&l.out, l.host);
             let text = std::fs::read_to_string(&path)
                 .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
             (l.host.to_string(), serde_json::from_str(&text).unwrap())
@@ -380,9 +358,15 @@ fn run_on_three_hosts(
     }
 }
 
-/// Every host cleaned up: every process reaped, nothing left in any host's /dev/shm, nothing
-/// of the run ever in the machine's own /dev/shm.
-fn assert_every_host_clean(f: &Finished) {
+/// The team reached the goal, and every host cleaned up: every process reaped, nothing left in
+/// any host's /dev/shm, nothing of the run ever in the machine's own /dev/shm.
+fn assert_reached_the_goal_and_every_host_is_clean(f: &Finished) {
+    assert_eq!(
+        f.report.outcome,
+        Outcome::GoalReached,
+        "{}",
+        f.report.reason
+    );
     assert_eq!(f.report.exit_code, 0, "{}", f.report.reason);
     assert_clean_run(&f.report);
     for s in &f.summaries {
@@ -428,13 +412,7 @@ fn reaches_the_goal(test: &str, scenario_file: &str, on_b: &str, on_c: &str) {
         return;
     };
     let f = run_on_three_hosts(&net, test, scenario_file, on_b, on_c, |_| {});
-    assert_eq!(
-        f.report.outcome,
-        Outcome::GoalReached,
-        "{}",
-        f.report.reason
-    );
-    assert_every_host_clean(&f);
+    assert_reached_the_goal_and_every_host_is_clean(&f);
     for host in ["A", "B", "C"] {
         let bridge = f.bridge(host);
         assert!(
@@ -534,13 +512,7 @@ fn cutting_one_host_s_link_mid_transport_safe_stops_its_agents_and_the_rest_stil
         },
     );
     let (_, cut_ns) = cut_at.expect("the team never transported, so the link was never cut");
-    assert_eq!(
-        f.report.outcome,
-        Outcome::GoalReached,
-        "{}",
-        f.report.reason
-    );
-    assert_every_host_clean(&f);
+    assert_reached_the_goal_and_every_host_is_clean(&f);
     assert_eq!(f.report.closure.soundness_violations, 0);
     let ms = |stamp: u64| (stamp - cut_ns) as f64 / 1e6;
     // C's agents lose the world (their estimates) and stop.

@@ -40,16 +40,9 @@ pub fn run(quick: bool, out: &Path) -> anyhow::Result<Option<String>> {
         .arg(&json)
         .arg("--work-dir")
         .arg(out.join("cross-host-runs"));
-    // Each host of the sense → actuate runs mounts a /tmp of its own: a run folder under /tmp
-    // would be written where this process cannot read it.
-    let runs_readable = !std::path::absolute(out).is_ok_and(|p| p.starts_with("/tmp"));
-    if quick || !runs_readable {
-        if !quick {
-            eprintln!(
-                "bench: cross_host: no sense → actuate runs with the bench folder under /tmp \
-                 (each host mounts its own); give --out elsewhere"
-            );
-        }
+    // Each host of the sense → actuate runs mounts a /tmp of its own and binds the folders it
+    // needs back over it (bridge/src/private_host.rs), so the bench folder may lie under /tmp.
+    if quick {
         command.arg("--no-runs");
     }
     let status = command
@@ -93,12 +86,12 @@ fn print(results: &serde_json::Value) {
         results["transport"].as_str().unwrap_or("?")
     );
     println!(
-        "{:<10} {:<12} {:>6} {:>9} {:>9} {:>9} {:>9}",
+        "{:<21} {:<12} {:>6} {:>9} {:>9} {:>9} {:>9}",
         "transport", "sample", "bytes", "p50", "p99", "max", "dropped"
     );
     for c in cases {
         println!(
-            "{:<10} {:<12} {:>6} {:>9.1} {:>9.1} {:>9.1} {:>8.2}%",
+            "{:<21} {:<12} {:>6} {:>9.1} {:>9.1} {:>9.1} {:>8.2}%",
             c["transport"].as_str().unwrap_or("?"),
             c["sample"].as_str().unwrap_or("?"),
             c["bytes"].as_u64().unwrap_or(0),
@@ -113,22 +106,41 @@ fn print(results: &serde_json::Value) {
             .iter()
             .find(|c| c["transport"] == transport && c["sample"] == sample)
     };
+    // The Zenoh configuration the bridges use (older results name it "zenoh").
+    let bridges = results["bridge_case"]
+        .as_str()
+        .filter(|s| !s.is_empty())
+        .unwrap_or("zenoh");
     for sample in ["control", "world_state"] {
-        if let (Some(z), Some(i)) = (find("zenoh", sample), find("iceoryx2", sample)) {
+        let Some(local) = find("iceoryx2", sample) else {
+            continue;
+        };
+        for c in cases.iter().filter(|c| {
+            c["sample"] == sample && c["transport"] != "iceoryx2" && c["transport"].is_string()
+        }) {
             println!(
-                "{sample}: zenoh / iceoryx2 p50 {:.1}×",
-                number(z, "p50_us") / number(i, "p50_us")
+                "{sample}: {} / iceoryx2 p50 {:.1}×",
+                c["transport"].as_str().unwrap_or("?"),
+                number(c, "p50_us") / number(local, "p50_us")
             );
         }
     }
-    if let Some(c) = find("zenoh", "control") {
+    if let Some(c) = find(bridges, "control") {
         let p50 = number(c, "p50_us");
         println!(
-            "goal: Control cross-host p50 ≤ {CONTROL_P50_GOAL_US} µs: {p50:.1} µs ({})",
+            "goal: Control cross-host p50 ≤ {CONTROL_P50_GOAL_US} µs ({bridges}, the bridges' \
+             Zenoh): {p50:.1} µs ({})",
             verdict(p50 <= CONTROL_P50_GOAL_US)
         );
     }
-    if let Some(w) = find("zenoh", "world_state") {
+    if let Some(c) = find("bridged", "control") {
+        println!(
+            "Control through both bridges (iceoryx2 → bridge → Zenoh → bridge → iceoryx2): \
+             p50 {:.1} µs",
+            number(c, "p50_us")
+        );
+    }
+    if let Some(w) = find(bridges, "world_state") {
         let dropped = number(w, "dropped_percent");
         println!(
             "goal: ≤ {WORLD_STATE_DROP_GOAL_PERCENT} % WorldState dropped at 1 kHz: {dropped:.2} % ({})",

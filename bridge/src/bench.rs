@@ -16,6 +16,7 @@ use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use caging_runtime::lockstep::{VISION_PARTICIPANT, Waker};
 use caging_runtime::{
     Control, Limits, Publisher, RunNamespace, Subscriber, Topic, WorldState, create_node,
 };
@@ -24,8 +25,9 @@ use serde::{Deserialize, Serialize};
 use zenoh::Wait;
 use zenoh::qos::CongestionControl;
 
-use crate::bridge::{now_ns, zenoh_config};
+use crate::bridge::{BRIDGE_TUNING, Tuning, now_ns, zenoh_config_tuned};
 use crate::layout::{Wire, decode, encode};
+use crate::private_host::{KEEP_DIRS_VAR, PRIVATE_SHM_AND_TMP, kept_under_tmp};
 
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {
@@ -41,8 +43,8 @@ pub struct BenchArgs {
     /// The scenario of the sense → actuate runs.
     #[arg(long, default_value = "scenarios/default.toml")]
     pub scenario: PathBuf,
-    /// Where the sense → actuate runs write their folders (not under /tmp: each host mounts
-    /// a /tmp of its own).
+    /// Where the sense → actuate runs write their folders (each host binds it back over its
+    /// private /tmp when it lies there).
     #[arg(long, default_value = "runs/bench-cross-host")]
     pub work_dir: PathBuf,
     /// Skip the sense → actuate runs (latency cases only).
@@ -72,6 +74,9 @@ pub struct PeerArgs {
     /// iceoryx2 run id.
     #[arg(long, default_value = "bench")]
     pub run_id: String,
+    /// Zenoh's transport tuning (the bridges' when not given).
+    #[arg(long, value_enum)]
+    pub tuning: Option<Tuning>,
 }
 
 /// One case's figures, as the receiving peer prints them.
@@ -106,6 +111,9 @@ pub struct RunResult {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct BenchResults {
     pub transport: String,
+    /// The case whose Zenoh configuration the bridges use (the goal is checked on it).
+    #[serde(default)]
+    pub bridge_case: String,
     pub cases: Vec<CaseResult>,
     pub runs: Vec<RunResult>,
 }
@@ -159,10 +167,10 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("cannot make the network namespaces (needs root): {e:#}"))?;
     let mut results = Vec::new();
     for sample in ["control", "world_state"] {
-        for transport in ["iceoryx2", "zenoh"] {
-            let result = case(&exe, &pair, transport, sample, &args)?;
+        for way in Way::ALL {
+            let result = case(&exe, &pair, way, sample, &args)?;
             println!(
-                "{:<9} {:<12} {:>5} B  p50 {:>8.1} µs  p99 {:>8.1} µs  max {:>9.1} µs  received {}/{} ({:.2} % dropped)",
+                "{:<21} {:<12} {:>5} B  p50 {:>8.1} µs  p99 {:>8.1} µs  max {:>9.1} µs  received {}/{} ({:.2} % dropped)",
                 result.transport,
                 result.sample,
                 result.bytes,
@@ -197,6 +205,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     if let Some(path) = args.json {
         let all = BenchResults {
             transport: "zenoh over TCP (veth)".to_string(),
+            bridge_case: Way::Zenoh(BRIDGE_TUNING, None).name(),
             cases: results,
             runs,
         };
@@ -233,6 +242,7 @@ fn sense_actuate(
     let _ = std::fs::remove_dir_all(&work);
     std::fs::create_dir_all(&work)?;
     let work = std::fs::canonicalize(&work)?;
+    let scenario = std::fs::canonicalize(&args.scenario)?;
     let (main_out, agents_out) = if cross_host {
         let spec = format!("A=world-sim,vision-stub;B=robot-0..{}", robots - 1);
         let run_id = format!("cgbench{}", std::process::id());
@@ -240,19 +250,29 @@ fn sense_actuate(
         let host = |name: &str, ns: &str, listen: &str, connect: Option<&str>| {
             let mut c = Command::new("ip");
             c.args(["netns", "exec", ns, "sh", "-c"])
-                // A host of its own: private shared memory and /tmp in this mount namespace.
-                .arg("mount -t tmpfs cg-shm /dev/shm && mount -t tmpfs cg-tmp /tmp && exec \"$0\" \"$@\"")
+                .arg(PRIVATE_SHM_AND_TMP)
                 .arg(&caging)
                 .arg("run")
-                .arg(&args.scenario)
+                .arg(&scenario)
                 .arg("--out")
                 .arg(work.join(name))
-                .args(["--hosts", &spec, "--host", name, "--run-id", &run_id, "--quiet"])
+                .args([
+                    "--hosts", &spec, "--host", name, "--run-id", &run_id, "--quiet",
+                ])
                 .args(["--zenoh-listen", listen]);
             if let Some(peer) = connect {
                 c.args(["--zenoh-connect", peer]);
             }
-            c.env("RUST_LOG", "warn").stdin(Stdio::null());
+            // What the private /tmp would hide, where under /tmp (a fresh clone there): the
+            // executables, the scenario, the run folders.
+            let executables = caging.parent().unwrap_or(Path::new("/"));
+            let scenarios = scenario.parent().unwrap_or(Path::new("/"));
+            c.env(
+                KEEP_DIRS_VAR,
+                kept_under_tmp(&[executables, scenarios, &work]),
+            )
+            .env("RUST_LOG", "warn")
+            .stdin(Stdio::null());
             c
         };
         let mut agents = host("B", b, "tcp/10.78.0.2:7447", Some("tcp/10.78.0.1:7447")).spawn()?;
@@ -274,7 +294,7 @@ fn sense_actuate(
     } else {
         let status = Command::new(&caging)
             .arg("run")
-            .arg(&args.scenario)
+            .arg(&scenario)
             .arg("--out")
             .arg(work.join("run"))
             .arg("--quiet")
@@ -316,13 +336,138 @@ fn sense_actuate(
     })
 }
 
+/// How a case's samples travel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Way {
+    /// Two processes on one host's shared memory.
+    Iceoryx2,
+    /// Zenoh session to Zenoh session over the veth pair, with Zenoh's RX runtime given this
+    /// many worker threads (its default is 2).
+    Zenoh(Tuning, Option<usize>),
+    /// iceoryx2 on one host, its bridge, Zenoh over the veth pair, the other host's bridge,
+    /// iceoryx2 there: the whole path of a remote agent's Control.
+    Bridged,
+}
+
+impl Way {
+    const ALL: [Way; 5] = [
+        Way::Iceoryx2,
+        Way::Zenoh(Tuning::Queued, None),
+        Way::Zenoh(Tuning::Lowlatency, None),
+        Way::Zenoh(Tuning::Lowlatency, Some(1)),
+        Way::Bridged,
+    ];
+
+    fn name(self) -> String {
+        match self {
+            Way::Iceoryx2 => "iceoryx2".to_string(),
+            Way::Zenoh(tuning, None) => format!("zenoh-{}", tuning.name()),
+            Way::Zenoh(tuning, Some(rx)) => format!("zenoh-{}-rx{rx}", tuning.name()),
+            Way::Bridged => "bridged".to_string(),
+        }
+    }
+}
+
+/// A bridge of the bridged case: stopped with SIGTERM and reaped on drop.
+struct BenchBridge(std::process::Child);
+
+impl Drop for BenchBridge {
+    fn drop(&mut self) {
+        // SAFETY: kill with the PID of our own, unreaped child.
+        unsafe { libc::kill(self.0.id() as i32, libc::SIGTERM) };
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while !matches!(self.0.try_wait(), Ok(Some(_))) {
+            if Instant::now() > deadline {
+                let _ = self.0.kill();
+                let _ = self.0.wait();
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+}
+
+/// Starts the two bridges of the bridged case and waits until both have made their local
+/// ports (past opening their Zenoh sessions).
+fn bridges(
+    exe: &Path,
+    pair: &VethPair,
+    sample: &str,
+    run_ids: [&str; 2],
+) -> anyhow::Result<[BenchBridge; 2]> {
+    let route = if sample == "control" {
+        "control/0"
+    } else {
+        "world_state"
+    };
+    let [a, b] = &pair.names;
+    let start = |ns: &str, host: &str, local: &str, args: &[&str]| -> anyhow::Result<_> {
+        let child = Command::new("ip")
+            .args(["netns", "exec", ns])
+            .arg(exe)
+            .args([
+                "run", "--run-id", run_ids[0], "--host", host, "--robots", "1",
+            ])
+            .args(["--local-run-id", local])
+            .args(args)
+            .env("RUST_LOG", "warn")
+            .stdin(Stdio::null())
+            .spawn()?;
+        Ok(BenchBridge(child))
+    };
+    let sending = start(
+        a,
+        "A",
+        run_ids[0],
+        &["--out", route, "--listen", "tcp/10.78.0.1:7449"],
+    )?;
+    let receiving = start(
+        b,
+        "B",
+        run_ids[1],
+        &["--in", route, "--connect", "tcp/10.78.0.1:7449"],
+    )?;
+    let deadline = Instant::now() + Duration::from_secs(30);
+    for (run_id, node) in [(run_ids[0], "bridge-A-out"), (run_ids[1], "bridge-B-in")] {
+        let namespace = RunNamespace::new(run_id)?;
+        while !caging_runtime::liveliness::list_nodes(&namespace)
+            .unwrap_or_default()
+            .iter()
+            .any(|n| n.alive && n.name == node)
+        {
+            anyhow::ensure!(Instant::now() < deadline, "no {node} in 30 s");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+    Ok([sending, receiving])
+}
+
 fn case(
     exe: &std::path::Path,
     pair: &VethPair,
-    transport: &str,
+    way: Way,
     sample: &str,
     args: &BenchArgs,
 ) -> anyhow::Result<CaseResult> {
+    let transport = match way {
+        Way::Zenoh(..) => "zenoh",
+        Way::Iceoryx2 | Way::Bridged => "iceoryx2",
+    };
+    let run_id = format!("bench{}{}", std::process::id(), &sample[..1]);
+    // The bridged case's two hosts share this machine's /dev/shm: a namespace each.
+    let run_ids = match way {
+        Way::Bridged => [format!("{run_id}a"), format!("{run_id}b")],
+        _ => [run_id.clone(), run_id],
+    };
+    let bridges_running = match way {
+        Way::Bridged => Some(bridges(
+            exe,
+            pair,
+            sample,
+            [run_ids[0].as_str(), run_ids[1].as_str()],
+        )?),
+        _ => None,
+    };
     let peer = |role: &str, netns: Option<&str>, endpoint: &[&str]| {
         let mut c = match netns {
             Some(ns) => {
@@ -336,25 +481,28 @@ fn case(
             .args(["--sample", sample])
             .args(["--samples", &args.samples.to_string()])
             .args(["--rate-hz", &args.rate_hz.to_string()])
-            .args([
-                "--run-id",
-                &format!("bench{}{}", std::process::id(), &sample[..1]),
-            ])
+            .args(["--run-id", &run_ids[usize::from(role == "receive")]])
             .args(endpoint)
             .stdout(Stdio::piped());
+        if let Way::Zenoh(tuning, rx) = way {
+            c.args(["--tuning", tuning.name()]);
+            if let Some(rx) = rx {
+                c.env("ZENOH_RUNTIME", format!("(rx: (worker_threads: {rx}))"));
+            }
+        }
         c
     };
-    let zenoh = transport == "zenoh";
+    let apart = way != Way::Iceoryx2;
     let [a, b] = &pair.names;
     let receiver = peer(
         "receive",
-        zenoh.then_some(b.as_str()),
+        apart.then_some(b.as_str()),
         &["--listen", "tcp/10.78.0.2:7448"],
     )
     .spawn()?;
     let mut sender = peer(
         "send",
-        zenoh.then_some(a.as_str()),
+        apart.then_some(a.as_str()),
         &["--connect", "tcp/10.78.0.2:7448"],
     )
     .spawn()?;
@@ -362,9 +510,18 @@ fn case(
     let output = receiver.wait_with_output()?;
     anyhow::ensure!(
         sent_ok && output.status.success(),
-        "{transport} {sample}: a peer failed"
+        "{} {sample}: a peer failed",
+        way.name()
     );
-    Ok(serde_json::from_slice(&output.stdout)?)
+    let mut result: CaseResult = serde_json::from_slice(&output.stdout)?;
+    result.transport = way.name();
+    if way == Way::Bridged {
+        drop(bridges_running);
+        for run_id in &run_ids {
+            caging_runtime::liveliness::remove_run(&RunNamespace::new(run_id)?)?;
+        }
+    }
+    Ok(result)
 }
 
 /// One end of one case.
@@ -414,7 +571,8 @@ fn send<T: Wire>(
         }
     };
     if args.transport == "zenoh" {
-        let session = zenoh::open(zenoh_config(&args.listen, &args.connect)?)
+        let tuning = args.tuning.unwrap_or(BRIDGE_TUNING);
+        let session = zenoh::open(zenoh_config_tuned(&args.listen, &args.connect, tuning)?)
             .wait()
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         let publisher = session
@@ -469,15 +627,26 @@ fn send<T: Wire>(
         let namespace = RunNamespace::new(&args.run_id)?;
         let node = create_node(&namespace, "bench-send")?;
         let publisher = Publisher::<T>::create(&node, &namespace, topic)?;
+        // As world-sim does after each WorldState: a bridge listens on it.
+        let waker = (topic == Topic::WorldState)
+            .then(|| Waker::open(&node, &namespace, VISION_PARTICIPANT))
+            .transpose()?;
+        let publish = |value: &T| -> anyhow::Result<()> {
+            publisher.publish(value)?;
+            if let Some(waker) = &waker {
+                waker.wake();
+            }
+            Ok(())
+        };
         for i in 0..total {
             pace(i);
             stamp(&mut value, i, now_ns());
-            publisher.publish(&value)?;
+            publish(&value)?;
         }
         for _ in 0..50 {
             std::thread::sleep(Duration::from_millis(10));
             stamp(&mut value, u64::MAX, now_ns());
-            publisher.publish(&value)?;
+            publish(&value)?;
         }
     }
     Ok(())
@@ -509,7 +678,8 @@ fn receive<T: Wire>(
     let deadline = Instant::now()
         + Duration::from_secs_f64(WARMUP_S + args.samples as f64 / args.rate_hz + 30.0);
     if args.transport == "zenoh" {
-        let session = zenoh::open(zenoh_config(&args.listen, &args.connect)?)
+        let tuning = args.tuning.unwrap_or(BRIDGE_TUNING);
+        let session = zenoh::open(zenoh_config_tuned(&args.listen, &args.connect, tuning)?)
             .wait()
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         let layout = T::layout();

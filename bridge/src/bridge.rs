@@ -1,8 +1,10 @@
 //! The bridge of one host: the run's topics between this host's iceoryx2 namespace and Zenoh.
 //!
-//! Outbound, a poller thread takes every valid sample of the routes published on this host
-//! (the iceoryx2 subscribers validate them), frames it ([`crate::layout`]) and hands it to a
-//! bounded queue that a sender thread empties into Zenoh. Inbound, Zenoh's callbacks check
+//! Outbound, a thread takes every valid sample of the routes published on this host (the
+//! iceoryx2 subscribers validate them), frames it ([`crate::layout`]) and hands it to a
+//! bounded queue that a sender thread empties into Zenoh. Between sweeps it waits on the
+//! iceoryx2 events that come with the samples and on the inbound side's nudges
+//! ([`crate::wait`]), polling the event-less routes only while the run is busy. Inbound, Zenoh's callbacks check
 //! each frame's layout, validate the sample like any subscriber, and hand it to a bounded queue
 //! that a publisher thread empties into iceoryx2. A full queue drops the sample and counts it:
 //! nothing here ever waits on the network on behalf of an agent (the agents only ever touch
@@ -31,6 +33,7 @@ use zenoh::qos::CongestionControl;
 use zenoh::sample::Locality;
 
 use crate::layout::{FrameError, HEADER_LEN, Layout, Wire, decode, encode};
+use crate::wait::{Nudge, OutboundWait};
 
 /// A route's name on the command line: `world_state`, `estimate/<i>`, `control/<i>`, `status`,
 /// `deaths`.
@@ -98,7 +101,8 @@ pub struct BridgeConfig {
     pub connect: Vec<String>,
     /// Samples each direction's queue holds before it drops.
     pub queue: usize,
-    /// Pause of the outbound poller when it found nothing.
+    /// Pause of the outbound thread between sweeps of the routes that come with no event,
+    /// while the run is busy ([`crate::wait`]).
     pub poll: Duration,
     /// Tell the other hosts the run is over when this bridge stops (the launcher's host).
     pub announce_end: bool,
@@ -234,6 +238,38 @@ pub const CONNECT_RETRY_MAX_MS: u64 = 500;
 /// retries the same way once an open link closes. (A timeout of 0 would mean one attempt
 /// only: a bridge started before its peer would never connect.)
 pub fn zenoh_config(listen: &[String], connect: &[String]) -> Result<zenoh::Config, BridgeError> {
+    zenoh_config_tuned(listen, connect, BRIDGE_TUNING)
+}
+
+/// How a Zenoh session's unicast transport sends. Both peers of a link must use the same.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Tuning {
+    /// Zenoh's default: a transmission pipeline with QoS priorities and batches (an express
+    /// sample closes its batch at once), emptied by the session's TX task.
+    Queued,
+    /// `transport/unicast/lowlatency`: each message written straight to the link by the
+    /// thread that puts it, no pipeline, no QoS (Zenoh refuses QoS with it).
+    Lowlatency,
+}
+
+impl Tuning {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Queued => "queued",
+            Self::Lowlatency => "lowlatency",
+        }
+    }
+}
+
+/// The tuning the bridges use (BENCHMARKS.md, "Crossing hosts", measured both).
+pub const BRIDGE_TUNING: Tuning = Tuning::Queued;
+
+/// [`zenoh_config`] with the given transport tuning.
+pub fn zenoh_config_tuned(
+    listen: &[String],
+    connect: &[String],
+    tuning: Tuning,
+) -> Result<zenoh::Config, BridgeError> {
     let mut config = zenoh::Config::default();
     let json = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".to_string());
     let entries = [
@@ -252,7 +288,12 @@ pub fn zenoh_config(listen: &[String], connect: &[String]) -> Result<zenoh::Conf
         ("scouting/multicast/enabled", "false".to_string()),
         ("transport/link/tx/lease", "1000".to_string()),
     ];
-    for (key, value) in entries {
+    let low = tuning == Tuning::Lowlatency;
+    let tuned = [
+        ("transport/unicast/lowlatency", low.to_string()),
+        ("transport/unicast/qos/enabled", (!low).to_string()),
+    ];
+    for (key, value) in entries.into_iter().chain(tuned) {
         config
             .insert_json5(key, &value)
             .map_err(|source| BridgeError::Config {
@@ -436,12 +477,16 @@ pub fn run(config: BridgeConfig) -> Result<BridgeReport, BridgeError> {
         None
     };
 
+    let (nudged, nudge) = OutboundWait::channel().map_err(|e| BridgeError::Thread {
+        side: "outbound",
+        source: e.into(),
+    })?;
     let poller = {
         let shared = Arc::clone(&shared);
         let namespace = namespace.clone();
         std::thread::Builder::new()
             .name("bridge-out".into())
-            .spawn(move || poll_outbound(&shared, &namespace, out_tx, key_of))
+            .spawn(move || poll_outbound(&shared, &namespace, out_tx, nudged, key_of))
             .map_err(|e| BridgeError::Thread {
                 side: "outbound",
                 source: e.into(),
@@ -452,7 +497,7 @@ pub fn run(config: BridgeConfig) -> Result<BridgeReport, BridgeError> {
         let namespace = namespace.clone();
         std::thread::Builder::new()
             .name("bridge-in".into())
-            .spawn(move || publish_inbound(&shared, &namespace, in_rx))
+            .spawn(move || publish_inbound(&shared, &namespace, in_rx, nudge))
             .map_err(|e| BridgeError::Thread {
                 side: "inbound",
                 source: e.into(),
@@ -639,12 +684,13 @@ fn subscribe(
     })
 }
 
-/// Sweeps the outbound routes' local subscribers until told to stop; returns the local
-/// agents' status changes.
+/// Sweeps the outbound routes' local subscribers until told to stop, waiting between sweeps
+/// ([`OutboundWait`]); returns the local agents' status changes.
 fn poll_outbound(
     shared: &Shared,
     namespace: &RunNamespace,
     tx: Sender<(usize, usize, Vec<u8>)>,
+    nudged: std::os::unix::net::UnixDatagram,
     key_of: impl Fn(usize, Option<u32>) -> Option<usize>,
 ) -> anyhow::Result<Vec<StatusChange>> {
     let config = &shared.config;
@@ -664,6 +710,8 @@ fn poll_outbound(
     ];
     let mut changes: Vec<StatusChange> = Vec::new();
     let mut last: Vec<Option<(u8, u64)>> = vec![None; config.robots];
+    // Listening from before the first sweep: an event raised after it is never missed.
+    let mut wait = OutboundWait::open(&node, namespace, &config.outbound, nudged, config.poll);
     while !shared.stopping() {
         let mut seen = 0usize;
         for (route, local) in locals.iter_mut().enumerate() {
@@ -691,8 +739,11 @@ fn poll_outbound(
                 LocalIn::Deaths(s) => seen += s.for_each(|v| send(frame(v, &headers[4]), None))?,
             }
         }
+        let now = monotonic_ns();
         if seen == 0 {
-            std::thread::sleep(config.poll);
+            wait.wait(now)?;
+        } else {
+            wait.busy(now);
         }
     }
     Ok(changes)
@@ -753,6 +804,7 @@ fn publish_inbound(
     shared: &Shared,
     namespace: &RunNamespace,
     rx: Receiver<(usize, Inbound)>,
+    nudge: Nudge,
 ) -> anyhow::Result<()> {
     let config = &shared.config;
     let node = create_node(namespace, &format!("bridge-{}-in", config.host))?;
@@ -790,6 +842,9 @@ fn publish_inbound(
         match result {
             Ok(()) => {
                 counters.forwarded.fetch_add(1, Ordering::Relaxed);
+                // What comes in is what this host's processes answer: the outbound side
+                // polls the answers' event-less routes from now.
+                nudge.nudge();
                 // Published first, then woken: the agent finds the estimate when it wakes.
                 if let Some(waker) = &wakers[route]
                     && waker.wake()

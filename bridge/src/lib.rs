@@ -5,5 +5,7 @@
 pub mod bench;
 pub mod bridge;
 pub mod layout;
+pub mod private_host;
+pub mod wait;
 
 pub use bridge::{BridgeConfig, BridgeError, BridgeReport, RouteReport, StatusChange, run};

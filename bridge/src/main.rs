@@ -61,7 +61,8 @@ struct RunArgs {
     /// Samples each direction's queue holds before dropping.
     #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u64).range(1..=65_536))]
     queue: u64,
-    /// Outbound poll pause (µs) when nothing arrived.
+    /// Outbound pause (µs) between sweeps of the routes that come with no iceoryx2 event,
+    /// while the run is busy (an idle bridge blocks on its events instead).
     #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u64).range(1..=100_000))]
     poll_us: u64,
     /// Announce the end of the run to the other hosts when stopped (the launcher's host).

@@ -100,37 +100,85 @@ fn route<'a>(
         .unwrap_or_else(|| panic!("no {direction} route {name}: {report:?}"))
 }
 
+/// Removes what the test's namespaces hold and checks nothing is left in /dev/shm.
+fn remove_runs(namespaces: &[&RunNamespace]) {
+    for ns in namespaces {
+        caging_runtime::liveliness::remove_run(ns).unwrap();
+        assert!(caging_runtime::liveliness::shm_entries(ns).is_empty());
+    }
+}
+
+/// Robot 0's Control route from host X to host Y, as the test sees it: a publisher on X's
+/// namespace and a subscriber on Y's (the bridges are the test's own).
+struct ControlRoute {
+    namespaces: [RunNamespace; 2],
+    publisher: Publisher<Control>,
+    subscriber: Subscriber<Control>,
+    nodes: [caging_runtime::IpcNode; 2],
+}
+
+impl ControlRoute {
+    fn open(run_id: &str) -> Self {
+        let ns = |host: &str| RunNamespace::new(&format!("{run_id}{host}")).unwrap();
+        let namespaces = [ns("X"), ns("Y")];
+        let nodes = [
+            create_node(&namespaces[0], "test-x").unwrap(),
+            create_node(&namespaces[1], "test-y").unwrap(),
+        ];
+        let publisher =
+            Publisher::<Control>::create(&nodes[0], &namespaces[0], Topic::Control(0)).unwrap();
+        let subscriber = Subscriber::<Control>::create_recording(
+            &nodes[1],
+            &namespaces[1],
+            Topic::Control(0),
+            Limits::for_robots(1),
+        )
+        .unwrap();
+        Self {
+            namespaces,
+            publisher,
+            subscriber,
+            nodes,
+        }
+    }
+
+    /// Publishes numbered Controls 10 ms apart until one arrives on Y (the bridges connect in
+    /// their own time); returns it and how many were sent.
+    fn publish_until_one_crosses(&mut self) -> (Control, u64) {
+        let deadline = Instant::now() + Duration::from_secs(30);
+        let mut sequence = 0;
+        loop {
+            self.publisher.publish(&control(sequence)).unwrap();
+            sequence += 1;
+            std::thread::sleep(Duration::from_millis(10));
+            if let Some(c) = self.subscriber.latest().unwrap() {
+                return (c, sequence);
+            }
+            assert!(Instant::now() < deadline, "no Control crossed in 30 s");
+        }
+    }
+
+    fn remove(self) {
+        let Self {
+            namespaces,
+            publisher,
+            subscriber,
+            nodes,
+        } = self;
+        drop((publisher, subscriber, nodes));
+        remove_runs(&[&namespaces[0], &namespaces[1]]);
+    }
+}
+
 #[test]
 fn a_control_published_on_one_host_arrives_on_the_other_validated() {
     let run_id = format!("bt{}a", std::process::id());
     let endpoint = format!("tcp/127.0.0.1:{}", port(0));
     let x = Bridge::start(&run_id, "X", &["--out", "control/0", "--listen", &endpoint]);
     let y = Bridge::start(&run_id, "Y", &["--in", "control/0", "--connect", &endpoint]);
-    let ns_x = RunNamespace::new(&format!("{run_id}X")).unwrap();
-    let ns_y = RunNamespace::new(&format!("{run_id}Y")).unwrap();
-    let node_x = create_node(&ns_x, "test-x").unwrap();
-    let node_y = create_node(&ns_y, "test-y").unwrap();
-    let publisher = Publisher::<Control>::create(&node_x, &ns_x, Topic::Control(0)).unwrap();
-    let mut subscriber = Subscriber::<Control>::create_recording(
-        &node_y,
-        &ns_y,
-        Topic::Control(0),
-        Limits::for_robots(1),
-    )
-    .unwrap();
-    // Publish until one arrives: the two sessions connect in their own time.
-    let deadline = Instant::now() + Duration::from_secs(30);
-    let mut sequence = 0;
-    let received = loop {
-        publisher.publish(&control(sequence)).unwrap();
-        sequence += 1;
-        std::thread::sleep(Duration::from_millis(10));
-        if let Some(c) = subscriber.latest().unwrap() {
-            break c;
-        }
-        assert!(Instant::now() < deadline, "no Control crossed in 30 s");
-    };
-    assert!(received.sequence < sequence);
+    let mut control_route = ControlRoute::open(&run_id);
+    let (received, sent) = control_route.publish_until_one_crosses();
+    assert!(received.sequence < sent);
     assert_eq!(received.command.vx, 0.1);
     let report_x = x.stop();
     let report_y = y.stop();
@@ -143,11 +191,7 @@ fn a_control_published_on_one_host_arrives_on_the_other_validated() {
         "{report_y:?}"
     );
     assert_eq!(route(&report_y, "control/0", "in").refused, 0);
-    drop((publisher, subscriber, node_x, node_y));
-    for ns in [&ns_x, &ns_y] {
-        caging_runtime::liveliness::remove_run(ns).unwrap();
-        assert!(caging_runtime::liveliness::shm_entries(ns).is_empty());
-    }
+    control_route.remove();
 }
 
 #[test]
@@ -214,8 +258,7 @@ fn a_peer_with_another_layout_is_refused_and_an_invalid_sample_is_dropped_on_rec
     );
     drop((publisher, session));
     drop((subscriber, node_y));
-    caging_runtime::liveliness::remove_run(&ns_y).unwrap();
-    assert!(caging_runtime::liveliness::shm_entries(&ns_y).is_empty());
+    remove_runs(&[&ns_y]);
 }
 
 /// Waits until `namespace` lists a live node named `name` (the bridge is past opening its
@@ -238,39 +281,17 @@ fn a_bridge_started_before_its_peer_listens_connects_once_the_peer_is_up() {
     let endpoint = format!("tcp/127.0.0.1:{}", port(2));
     // The connecting side first: its first attempt is refused, nobody listens yet.
     let y = Bridge::start(&run_id, "Y", &["--in", "control/0", "--connect", &endpoint]);
-    let ns_y = RunNamespace::new(&format!("{run_id}Y")).unwrap();
-    wait_for_node(&ns_y, "bridge-Y-in");
+    wait_for_node(
+        &RunNamespace::new(&format!("{run_id}Y")).unwrap(),
+        "bridge-Y-in",
+    );
     let x = Bridge::start(&run_id, "X", &["--out", "control/0", "--listen", &endpoint]);
-    let ns_x = RunNamespace::new(&format!("{run_id}X")).unwrap();
-    let node_x = create_node(&ns_x, "test-x").unwrap();
-    let node_y = create_node(&ns_y, "test-y").unwrap();
-    let publisher = Publisher::<Control>::create(&node_x, &ns_x, Topic::Control(0)).unwrap();
-    let mut subscriber = Subscriber::<Control>::create_recording(
-        &node_y,
-        &ns_y,
-        Topic::Control(0),
-        Limits::for_robots(1),
-    )
-    .unwrap();
-    let deadline = Instant::now() + Duration::from_secs(30);
-    let mut sequence = 0;
-    while subscriber.latest().unwrap().is_none() {
-        assert!(
-            Instant::now() < deadline,
-            "the late listener was never reached in 30 s"
-        );
-        publisher.publish(&control(sequence)).unwrap();
-        sequence += 1;
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    let mut control_route = ControlRoute::open(&run_id);
+    control_route.publish_until_one_crosses();
     let report_y = y.stop();
     x.stop();
     assert!(route(&report_y, "control/0", "in").forwarded >= 1);
-    drop((publisher, subscriber, node_x, node_y));
-    for ns in [&ns_x, &ns_y] {
-        caging_runtime::liveliness::remove_run(ns).unwrap();
-        assert!(caging_runtime::liveliness::shm_entries(ns).is_empty());
-    }
+    control_route.remove();
 }
 
 #[test]
@@ -334,8 +355,5 @@ fn a_forwarded_estimate_wakes_the_agent_that_waits_for_it_after_it_is_published(
     let r = route(&report_y, "estimate/0", "in");
     assert!(r.woken >= 1 && r.woken <= r.forwarded, "{r:?}");
     drop((publisher, wake, estimates, node_x, node_y));
-    for ns in [&ns_x, &ns_y] {
-        caging_runtime::liveliness::remove_run(ns).unwrap();
-        assert!(caging_runtime::liveliness::shm_entries(ns).is_empty());
-    }
+    remove_runs(&[&ns_x, &ns_y]);
 }
