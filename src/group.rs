@@ -1,15 +1,15 @@
 //! The run's children and their command lines (docs/architecture.md, sections 1 and 7):
 //! world-sim, vision-stub and one robot-agent per robot, each started as
 //! `caging <process> ...` from the launcher's own executable, logging to `logs/<name>.log`.
-//! In a run over several hosts ([`crate::hosts`]) only this host's processes are started, and
+//! In a run over several hosts ([`crate::placement`]) only this host's processes are started, and
 //! its bridge beside them.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use crate::faults::{FaultKind, FaultSpec};
-use crate::hosts::{HostRole, Process, bridge_executable};
 use crate::monitor::robot_index;
+use crate::placement::{HostRole, Process, bridge_executable};
 use crate::supervisor::Supervisor;
 
 /// Where agent `i` writes its stats at exit.

@@ -11,6 +11,7 @@ pub mod monitor;
 pub mod observation;
 pub mod outcome;
 pub mod outputs;
+pub mod placement;
 pub mod plots;
 pub mod recording;
 pub mod replay;

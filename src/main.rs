@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use caging::exit_code::{HELP, INTERNAL, SUCCESS, USAGE};
 use caging::faults::{FaultKind, FaultSpec, parse_chaos, parse_kill, parse_timed};
-use caging::hosts::{HostRole, Placement, Process};
+use caging::placement::{HostRole, Placement, Process};
 use caging::replay::ReplayError;
 use caging::report::RunMode;
 use caging::run::{RunError, RunOptions, run};

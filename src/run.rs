@@ -23,6 +23,7 @@ use crate::monitor::{Monitor, monitor_every};
 use crate::observation::{Look, Observation, RunEnd};
 use crate::outcome::{InfraDeath, ProgressGuard, RunFacts, StuckWatch, decide};
 use crate::outputs::{print_summary, write_outputs};
+use crate::placement::HostRole;
 use crate::recording::{Recorder, RecordingSetup};
 use crate::report::{CPU_FILE, CpuTable, Outcome, ProcessCpuRow, ProcessEntry, Report, RunMode};
 use crate::supervisor::Supervisor;
@@ -45,7 +46,7 @@ pub struct RunOptions {
     /// The children's tracing filter (their RUST_LOG).
     pub log_filter: String,
     /// A run over several hosts: this launcher's host (`None`: everything runs here).
-    pub hosts: Option<crate::hosts::HostRole>,
+    pub hosts: Option<HostRole>,
     /// Serve the run live over the Foxglove WebSocket protocol on this address (`--live`).
     pub live: Option<std::net::SocketAddr>,
 }
