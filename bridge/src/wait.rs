@@ -148,11 +148,12 @@ impl OutboundWait {
             events: libc::POLLIN,
             revents: 0,
         }; MAX_FDS];
-        let descriptors = std::iter::once(self.nudged.as_raw_fd()).chain(
-            self.heard
-                .iter()
-                .map(|h| h.listener.file_descriptor().native_handle()),
-        );
+        let descriptors =
+            std::iter::once(self.nudged.as_raw_fd()).chain(self.heard.iter().map(|h| {
+                // SAFETY: the raw descriptor is only handed to ppoll below, while its listener
+                // lives; nothing closes or reads it behind iceoryx2's back.
+                unsafe { h.listener.file_descriptor().native_handle() }
+            }));
         let mut count = 0;
         for (slot, fd) in fds.iter_mut().zip(descriptors) {
             slot.fd = fd;
