@@ -65,7 +65,8 @@ mod tests {
             Path::new("/tmp/ci/c/target/debug"),
             Path::new("/tmp/other"),
         ]);
-        assert_eq!(kept, "/tmp/ci/c:/tmp/other");
+        // Shallowest first: the order they are bound aside in.
+        assert_eq!(kept, "/tmp/other:/tmp/ci/c");
         assert_eq!(kept_under_tmp(&[Path::new("/work/wt/x")]), "");
     }
 }
