@@ -40,6 +40,7 @@ pub struct HostSummary {
 /// nothing failed).
 pub fn run_part(options: &crate::run::RunOptions, role: &HostRole) -> anyhow::Result<i32> {
     use caging_runtime::{RunNamespace, liveliness, shutdown};
+    crate::run::preflight(options)?;
     let namespace = RunNamespace::new(&role.run_id)?;
     crate::run::prepare_folder(&options.out, &options.resolved)?;
     let launcher = std::env::current_exe()?;

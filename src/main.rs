@@ -389,7 +389,8 @@ fn run_command(args: RunArgs, log_filter: String) -> u8 {
     let out = args
         .out
         .unwrap_or_else(|| default_run_dir(&resolved.scenario.name));
-    let result = run(RunOptions {
+    let part = hosts.clone().filter(|role| !role.is_main());
+    let options = RunOptions {
         resolved,
         out,
         faults,
@@ -399,7 +400,11 @@ fn run_command(args: RunArgs, log_filter: String) -> u8 {
         log_filter,
         hosts,
         live: args.live,
-    });
+    };
+    let result = match part {
+        Some(role) => caging::hosts::run_part(&options, &role).map_err(RunError::from),
+        None => run(options),
+    };
     match result {
         Ok(code) => code as u8,
         Err(e) => {

@@ -66,16 +66,20 @@ pub enum RunError {
     Internal(#[from] anyhow::Error),
 }
 
-/// Runs the group to its end; returns the process exit code (0, 1).
-pub fn run(options: RunOptions) -> Result<i32, RunError> {
-    let mode = options.mode;
-    if mode == RunMode::Lockstep {
+/// What every host's launcher does before it starts its part: refuse a scenario lockstep cannot
+/// step, and remove what crashed runs left in /dev/shm.
+pub fn preflight(options: &RunOptions) -> Result<(), RunError> {
+    if options.mode == RunMode::Lockstep {
         lockstep::agent_period_ticks(&options.resolved).map_err(anyhow::Error::from)?;
     }
     clean_stale_runs();
-    if let Some(role) = options.hosts.as_ref().filter(|role| !role.is_main()) {
-        return Ok(crate::hosts::run_part(&options, role)?);
-    }
+    Ok(())
+}
+
+/// Runs the group on the main host (or the only one) to its end; returns the process exit code
+/// (0, 1). Another host's part is [`crate::hosts::run_part`].
+pub fn run(options: RunOptions) -> Result<i32, RunError> {
+    preflight(&options)?;
     prepare_folder(&options.out, &options.resolved)?;
     let mut live = Live::start(&options)?;
     let (outcome, reason) = loop {
