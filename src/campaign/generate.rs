@@ -53,7 +53,9 @@ campaign with the same seed are the same scenarios):
              degrees on one side), 0.3-0.8 m beyond the object, widened until no two robots
              are closer than 0.1 m; a start that still overlaps is widened again (counted)
   goal       1-2.5 m away in a uniform direction, tolerance 0.1 m
-  time limit 60 s + 20 s per metre to the goal + 5 s per metre of approach (or --time-limit)
+  time limit 60 s + 20 s per metre to the goal + 5 s per metre of approach + two stuck
+             windows (each 2 pi slot radius / k1), so `stuck` comes before the limit
+             (or --time-limit)
   agents     5 ms periods; teams of more than 16 at 10 ms (2 ms budgets), as large-32.toml
   controller every key at its default (the margins are the controller's to derive)";
 
@@ -391,7 +393,21 @@ pub fn draw(seed: u64, index: u64, dist: &Distribution) -> Result<Draw, Generate
         fixups,
     };
     // Starts that still overlap (a rectangle's corner, jitter) are widened.
-    widen_until_resolved(s, params, start, index)
+    let mut d = widen_until_resolved(s, params, start, index)?;
+    if dist.time_limit_s.is_none() {
+        // A team that stops getting anywhere ends `stuck` one stuck window after its last
+        // progress; two windows beyond approach and transport leave room for that verdict
+        // instead of a plain timeout (a 42-disc team's window is over a minute).
+        let resolved = d
+            .scenario
+            .resolve()
+            .map_err(|source| GenerateError::Unresolvable { index, source })?;
+        let window = crate::outcome::StuckWatch::for_scenario(&resolved).window_s();
+        let limit = (d.scenario.time_limit_s + 2.0 * window).round();
+        d.scenario.time_limit_s = limit;
+        d.params.time_limit_s = limit;
+    }
+    Ok(d)
 }
 
 /// Widens the start until the scenario resolves (counted), or gives up.
@@ -662,6 +678,39 @@ mod tests {
             robots: 3..=64,
             time_limit_s: None,
         }
+    }
+
+    #[test]
+    fn a_derived_time_limit_leaves_two_stuck_windows_beyond_approach_and_transport() {
+        let mut largest_window: f64 = 0.0;
+        for index in 0..40 {
+            let d = draw(2026, index, &full()).expect("a draw");
+            let resolved = d.scenario.resolve().expect("resolves");
+            let window = crate::outcome::StuckWatch::for_scenario(&resolved).window_s();
+            largest_window = largest_window.max(window);
+            assert!(
+                d.scenario.time_limit_s >= 60.0 + 2.0 * window - 0.5,
+                "trial {index}: limit {} s, window {window} s",
+                d.scenario.time_limit_s
+            );
+            assert_eq!(d.params.time_limit_s, d.scenario.time_limit_s);
+        }
+        // The distribution holds teams whose window alone is over a minute.
+        assert!(largest_window > 60.0, "{largest_window}");
+    }
+
+    #[test]
+    fn an_explicit_time_limit_is_kept_as_given() {
+        let d = draw(
+            2026,
+            11,
+            &Distribution {
+                robots: 3..=64,
+                time_limit_s: Some(25.0),
+            },
+        )
+        .expect("a draw");
+        assert_eq!(d.scenario.time_limit_s, 25.0);
     }
 
     #[test]
