@@ -493,15 +493,14 @@ mod tests {
         assert_eq!(decide(&three), None);
     }
 
-    #[test]
-    fn an_infeasible_team_ends_the_run_with_its_reason_unless_a_process_is_only_stalled() {
-        let reason = "infeasible: 3 robots of footprint disc r=0.08 m cannot cage".to_string();
-        let facts = RunFacts {
-            agents_running: 3,
-            infeasible: Some(reason.clone()),
-            ..healthy()
-        };
-        assert_eq!(decide(&facts), Some((Outcome::Infeasible, reason)));
+    /// `facts` end the run as `outcome` with `reason`; a stalled process defers the verdict (it
+    /// may resume and change the picture), and reaching the goal beats it.
+    fn assert_ends_unless_stalled_and_the_goal_wins(
+        facts: RunFacts,
+        outcome: Outcome,
+        reason: &str,
+    ) {
+        assert_eq!(decide(&facts), Some((outcome, reason.to_string())));
         let stalled = RunFacts {
             any_stalled: true,
             ..facts.clone()
@@ -512,6 +511,17 @@ mod tests {
             ..facts
         };
         assert_eq!(decide(&reached).map(|(o, _)| o), Some(Outcome::GoalReached));
+    }
+
+    #[test]
+    fn an_infeasible_team_ends_the_run_with_its_reason_unless_a_process_is_only_stalled() {
+        let reason = "infeasible: 3 robots of footprint disc r=0.08 m cannot cage";
+        let facts = RunFacts {
+            agents_running: 3,
+            infeasible: Some(reason.to_string()),
+            ..healthy()
+        };
+        assert_ends_unless_stalled_and_the_goal_wins(facts, Outcome::Infeasible, reason);
     }
 
     fn status(
@@ -663,22 +673,12 @@ mod tests {
 
     #[test]
     fn a_stuck_team_ends_the_run_before_its_time_limit_unless_a_process_is_stalled() {
-        let reason = "stuck: no progress for 12.6 s".to_string();
+        let reason = "stuck: no progress for 12.6 s";
         let facts = RunFacts {
-            stuck: Some(reason.clone()),
+            stuck: Some(reason.to_string()),
             ..healthy()
         };
-        assert_eq!(decide(&facts), Some((Outcome::Stuck, reason)));
-        let stalled = RunFacts {
-            any_stalled: true,
-            ..facts.clone()
-        };
-        assert_eq!(decide(&stalled), None);
-        let reached = RunFacts {
-            goal_reached_s: Some(3.0),
-            ..facts
-        };
-        assert_eq!(decide(&reached).map(|(o, _)| o), Some(Outcome::GoalReached));
+        assert_ends_unless_stalled_and_the_goal_wins(facts, Outcome::Stuck, reason);
     }
 
     #[test]
