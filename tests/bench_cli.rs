@@ -25,7 +25,15 @@ fn quick_bench_writes_every_transport() {
     let text = std::fs::read_to_string(out.join("bench.json")).expect("bench.json written");
     let report: serde_json::Value = serde_json::from_str(&text).expect("bench.json parses");
     let transports = report["transport"].as_array().expect("transport array");
-    for name in ["ours", "iceoryx2", "uds", "udp", "crossbeam"] {
+    for name in [
+        "ours",
+        "ours-copy",
+        "iceoryx2",
+        "iceoryx2-read",
+        "uds",
+        "udp",
+        "crossbeam",
+    ] {
         for mode in ["poll", "wait"] {
             assert!(
                 transports.iter().any(|t| t["transport"] == name

@@ -28,9 +28,20 @@ use std::time::Instant;
 use anyhow::Context;
 use serde::Serialize;
 
-pub use loops::{ControlStepResult, GroupResult, LoopResult, SenseResult};
+pub use loops::{AgentSense, ControlStepResult, GroupResult, LoopResult, SenseResult};
 pub use plots::PALETTE;
 pub use transport::{PeerArgs, TransportResult, peer_main};
+
+/// The sections `--sections` can name, in the order they run.
+pub const SECTIONS: [&str; 7] = [
+    "transport",
+    "step",
+    "sense",
+    "sense8",
+    "loops",
+    "group",
+    "cross_host",
+];
 
 /// Arguments of `caging bench`.
 #[derive(clap::Args, Debug, Clone)]
@@ -44,9 +55,16 @@ pub struct BenchArgs {
     /// Samples per transport case (overrides the --quick / full default). For tests.
     #[arg(long, hide = true)]
     pub samples: Option<u64>,
-    /// Comma-separated sections to run: transport, sense, sense8, loops, step, group,
-    /// cross_host (default: all).
-    #[arg(long, hide = true, value_delimiter = ',')]
+    /// Comma-separated sections to run (default: all). transport: one-way latency against raw
+    /// iceoryx2, sockets and a channel; sense: sense to actuate at n = 3, 8, 32; sense8: n = 8
+    /// against issue 18's goals; loops: 1 kHz agent loops; step: the controller's step cost;
+    /// group: the whole group's CPU; cross_host: Zenoh over veth against iceoryx2.
+    #[arg(
+        long,
+        value_name = "SECTION,...",
+        value_delimiter = ',',
+        value_parser = clap::builder::PossibleValuesParser::new(SECTIONS)
+    )]
     pub sections: Vec<String>,
 }
 
@@ -220,7 +238,7 @@ fn print_table(r: &BenchReport) {
         }
     }
     if !r.sense_to_actuate.is_empty() {
-        println!("\n== sense to actuate: truth published -> control received by world-sim (µs) ==");
+        println!("\n== sense to actuate: truth published -> Control read by the launcher (µs) ==");
         println!(
             "{:<10} {:>3} {:<10} {:<8} {:>7} {:>9} {:>9} {:>9} {:>10} {:>10} {:>8} {:>9} {:>9}",
             "scenario",
@@ -326,24 +344,28 @@ fn print_table(r: &BenchReport) {
 }
 
 /// The n = 8 figures, each beside its goal: estimate publish → Control publish (worst agent's
-/// p99) against 100 µs plus the worst compute p99, and truth → Control received by world-sim
-/// (p99) less the modelled latency against one world tick plus 200 µs. The goals are for the
-/// event-driven agents; the periodic run is there to compare.
+/// p99) against 100 µs plus the worst compute p99, and truth → Control *published* less the
+/// modelled latency (worst agent's p99, the agents' own `pipeline_us`) against one world tick
+/// plus 200 µs. The launcher's truth → Control figure is printed beside them but judged
+/// against nothing: the launcher reads Controls only when world-sim wakes it (every
+/// `launcher_wake_every` ticks), so it adds up to one launcher wake period of its own. The
+/// goals are for the event-driven agents; the periodic run is there to compare.
 fn print_sense_n8(results: &[SenseResult]) {
-    println!("\n== sense to actuate at n = 8 against issue 18's goals (µs, p99) ==");
+    println!("\n== sense to actuate at n = 8 against issue 18's goals (µs, p99, worst agent) ==");
     println!(
-        "{:<10} {:<8} {:>9} {:>8} {:>9} {:>5} {:>12} {:>9} {:>5} {:>8} {:>11}",
+        "{:<10} {:<8} {:<7} {:>8} {:>8} {:>6} {:>4} {:>10} {:>6} {:>4} {:>9} {:>13}",
         "variant",
         "trigger",
+        "sched",
         "est>ctl",
         "compute",
         "goal",
         "met",
-        "truth>ctl-lat",
+        "truth>ctl",
         "goal",
         "met",
-        "samples",
-        "agent-pipe"
+        "launcher",
+        "est>ctl range"
     );
     let opt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.0}"));
     let met = |value: Option<f64>, goal: Option<f64>| match (value, goal) {
@@ -352,24 +374,78 @@ fn print_sense_n8(results: &[SenseResult]) {
         _ => "-",
     };
     for s in results {
-        let truth = (s.samples > 0).then_some(s.p99_minus_latency_us);
+        if let Some(why) = &s.skipped {
+            println!(
+                "{:<10} {:<8} {:<7}  skipped: {why}",
+                s.variant, s.trigger, s.sched
+            );
+            continue;
+        }
+        let launcher = (s.samples > 0).then_some(s.p99_minus_latency_us);
+        let by_agent: Vec<f64> = s
+            .per_agent
+            .iter()
+            .filter_map(|a| a.estimate_to_control_p99_us)
+            .collect();
+        let range = match (
+            by_agent.iter().copied().reduce(f64::min),
+            by_agent.iter().copied().reduce(f64::max),
+        ) {
+            (Some(lo), Some(hi)) => format!("{lo:.0}..{hi:.0}"),
+            _ => "-".into(),
+        };
         println!(
-            "{:<10} {:<8} {:>9} {:>8} {:>9} {:>5} {:>12} {:>9.0} {:>5} {:>8} {:>11}",
+            "{:<10} {:<8} {:<7} {:>8} {:>8} {:>6} {:>4} {:>10} {:>6.0} {:>4} {:>9} {:>13}",
             s.variant,
             s.trigger,
+            s.sched,
             opt(s.estimate_to_control_p99_us),
             opt(s.agent_compute_p99_us),
             opt(s.estimate_to_control_goal_us),
             met(s.estimate_to_control_p99_us, s.estimate_to_control_goal_us),
-            opt(truth),
+            opt(s.agent_pipeline_p99_us),
             s.truth_to_control_goal_us,
-            met(truth, Some(s.truth_to_control_goal_us)),
-            s.samples,
-            opt(s.agent_pipeline_p99_us)
+            met(s.agent_pipeline_p99_us, Some(s.truth_to_control_goal_us)),
+            opt(launcher),
+            range
         );
         if let Some(e) = &s.error {
             println!("    error: {e}");
         }
+    }
+    println!(
+        "truth>ctl: truth stamp -> Control published by the agent, less the modelled latency \
+         (the goal's figure).\nlauncher: truth stamp -> Control read by the launcher, less the \
+         modelled latency; it reads on world-sim's wake-up every few ticks, so this adds up to \
+         one launcher wake period (no goal)."
+    );
+    for s in results.iter().filter(|s| s.skipped.is_none()) {
+        if s.per_agent.is_empty() {
+            continue;
+        }
+        println!(
+            "\n{} {} {}: p99 by robot (est>ctl = est>wake + wake>recv + recv>ctl per cycle)",
+            s.variant, s.trigger, s.sched
+        );
+        let row = |name: &str, pick: fn(&AgentSense) -> Option<f64>| {
+            let cells: Vec<String> = s
+                .per_agent
+                .iter()
+                .map(|a| format!("{:>6}", opt(pick(a))))
+                .collect();
+            println!("  {name:<9} {}", cells.join(" "));
+        };
+        let robots: Vec<String> = s
+            .per_agent
+            .iter()
+            .map(|a| format!("{:>6}", a.robot))
+            .collect();
+        println!("  {:<9} {}", "robot", robots.join(" "));
+        row("est>ctl", |a| a.estimate_to_control_p99_us);
+        row("est>wake", |a| a.estimate_to_wake_p99_us);
+        row("wake>recv", |a| a.wake_to_received_p99_us);
+        row("recv>ctl", |a| a.received_to_control_p99_us);
+        row("compute", |a| a.compute_p99_us);
     }
 }
 
@@ -388,9 +464,36 @@ mod tests {
 
     #[test]
     fn no_section_list_runs_every_section() {
-        for section in ["transport", "sense", "sense8", "loops", "step", "group"] {
+        for section in SECTIONS {
             assert!(wants(&args(&[]), section));
         }
+    }
+
+    #[derive(clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        bench: BenchArgs,
+    }
+
+    #[test]
+    fn the_help_lists_every_section_name() {
+        use clap::CommandFactory;
+        let help = Cli::command().render_long_help().to_string();
+        assert!(help.contains("--sections"), "{help}");
+        for section in SECTIONS {
+            assert!(help.contains(section), "{section} missing from:\n{help}");
+        }
+    }
+
+    #[test]
+    fn sections_parse_comma_separated_and_an_unknown_name_is_refused() {
+        use clap::Parser;
+        let cli = Cli::try_parse_from(["bench", "--sections", "sense8,transport"]).unwrap();
+        assert_eq!(cli.bench.sections, ["sense8", "transport"]);
+        let err = Cli::try_parse_from(["bench", "--sections", "sense9"])
+            .err()
+            .expect("an unknown section is refused");
+        assert!(err.to_string().contains("sense9"), "{err}");
     }
 
     #[test]

@@ -35,16 +35,27 @@ pub struct SenseResult {
     pub variant: String,
     /// `agents.trigger`: `estimate` (event-driven) or `period`.
     pub trigger: String,
+    /// `normal` or `fifo:<agents' priority>` (world-sim and vision-stub run above it).
+    pub sched: String,
+    /// Why the case did not run (SCHED_FIFO not permitted here).
+    pub skipped: Option<String>,
     /// Worst agent's p99 of estimate publish → Control publish (µs), from its stats file.
     pub estimate_to_control_p99_us: Option<f64>,
-    /// Worst agent's p99 of truth → Control publish less the modelled latency (µs).
+    /// Worst agent's p99 of truth → Control publish less the modelled latency (µs): issue
+    /// 18's truth → control figure (world-sim applies the command on its next tick).
     pub agent_pipeline_p99_us: Option<f64>,
+    /// Each agent's figures, by robot index (the estimate → control queue shows here).
+    pub per_agent: Vec<AgentSense>,
     /// Worst agent's p99 of its compute per cycle (µs).
     pub agent_compute_p99_us: Option<f64>,
     pub period_ms: f64,
     pub configured_latency_ms: f64,
     pub camera_rate_hz: f64,
     pub world_rate_hz: f64,
+    /// The launcher's truth → Control figures: now − truth stamp when the *launcher* reads a
+    /// Control. It reads only when world-sim wakes it (every `launcher_wake_every` ticks), so
+    /// these include up to one launcher wake period of its own observation grid on top of
+    /// the pipeline: an upper bound, not the pipeline's latency.
     pub samples: u64,
     pub p50_us: f64,
     pub p99_us: f64,
@@ -55,12 +66,25 @@ pub struct SenseResult {
     /// Issue 18's goal for `estimate_to_control_p99_us` at n = 8 with event-driven agents:
     /// 100 µs plus the worst agent's compute p99.
     pub estimate_to_control_goal_us: Option<f64>,
-    /// Issue 18's goal for `p99_minus_latency_us` at n = 8 with event-driven agents: one world
-    /// tick (world-sim takes the command on its next tick) plus 200 µs.
+    /// Issue 18's goal for `agent_pipeline_p99_us` at n = 8 with event-driven agents: one
+    /// world tick (world-sim takes the command on its next tick) plus 200 µs.
     pub truth_to_control_goal_us: f64,
     pub run_dir: String,
     pub outcome: String,
     pub error: Option<String>,
+}
+
+/// One agent's p99s (µs) in a sense run, from its stats file.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct AgentSense {
+    pub robot: usize,
+    pub estimate_to_control_p99_us: Option<f64>,
+    /// The parts of `estimate_to_control_p99_us` (each its own p99, so they need not add up).
+    pub estimate_to_wake_p99_us: Option<f64>,
+    pub wake_to_received_p99_us: Option<f64>,
+    pub received_to_control_p99_us: Option<f64>,
+    pub compute_p99_us: Option<f64>,
+    pub pipeline_p99_us: Option<f64>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -173,16 +197,21 @@ pub fn sense_to_actuate(quick: bool, out: &Path) -> anyhow::Result<Vec<SenseResu
             ("pipeline", AgentTrigger::Estimate),
             ("pipeline", AgentTrigger::Period),
         ] {
-            results.push(sense_case(index, variant, trigger, secs, out)?);
+            results.push(sense_case(index, variant, trigger, None, secs, out)?);
         }
     }
     Ok(results)
 }
 
+/// The agents' SCHED_FIFO priority in the FIFO variant of `sense8` (world-sim and vision-stub
+/// run above it).
+const SENSE_FIFO_PRIORITY: i32 = 20;
+
 /// The n = 8 figures of issue 18 alone (`--sections sense8`): hexagon-8-diffdrive with
-/// event-driven agents, at the shipped perception model and with it removed, and the periodic
-/// agents beside them. Longer runs than `sense` at one team size, so the p99s rest on more
-/// samples and the section still ends in a couple of minutes.
+/// event-driven agents, at the shipped perception model and with it removed, the latter again
+/// with the pipeline at SCHED_FIFO (when this machine permits it), and the periodic agents
+/// beside them. Longer runs than `sense` at one team size, so the p99s rest on more samples
+/// and the section still ends in a couple of minutes.
 pub fn sense_n8(quick: bool, out: &Path) -> anyhow::Result<Vec<SenseResult>> {
     let secs = if quick { 8.0 } else { 20.0 };
     let index = SCENARIOS
@@ -191,28 +220,80 @@ pub fn sense_n8(quick: bool, out: &Path) -> anyhow::Result<Vec<SenseResult>> {
         .expect("hexagon-8-diffdrive is embedded");
     let out = out.join("sense8");
     let mut results = Vec::new();
-    for (variant, trigger) in [
-        ("configured", AgentTrigger::Estimate),
-        ("pipeline", AgentTrigger::Estimate),
-        ("configured", AgentTrigger::Period),
+    for (variant, trigger, fifo) in [
+        ("configured", AgentTrigger::Estimate, None),
+        ("pipeline", AgentTrigger::Estimate, None),
+        (
+            "pipeline",
+            AgentTrigger::Estimate,
+            Some(SENSE_FIFO_PRIORITY),
+        ),
+        ("configured", AgentTrigger::Period, None),
     ] {
-        results.push(sense_case(index, variant, trigger, secs, &out)?);
+        results.push(sense_case(index, variant, trigger, fifo, secs, &out)?);
     }
     Ok(results)
 }
 
+/// Why a SCHED_FIFO request at `priority` would be refused here, if it would: neither
+/// CAP_SYS_NICE nor an rtprio limit that high. (A refused request still runs, on the normal
+/// scheduler, so it is checked up front and again in the run's logs.)
+fn fifo_refusal(priority: i32) -> Option<String> {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    let limits = std::fs::read_to_string("/proc/self/limits").unwrap_or_default();
+    fifo_refusal_from(&status, &limits, priority)
+}
+
+/// [`fifo_refusal`] from the texts of /proc/self/status and /proc/self/limits.
+fn fifo_refusal_from(status: &str, limits: &str, priority: i32) -> Option<String> {
+    const CAP_SYS_NICE: u32 = 23;
+    let cap_sys_nice = status
+        .lines()
+        .find_map(|l| l.strip_prefix("CapEff:"))
+        .and_then(|hex| u64::from_str_radix(hex.trim(), 16).ok())
+        .is_some_and(|caps| caps & (1 << CAP_SYS_NICE) != 0);
+    let rtprio = limits
+        .lines()
+        .find(|l| l.starts_with("Max realtime priority"))
+        .and_then(|l| l.split_whitespace().nth(3))
+        .map(|soft| match soft {
+            "unlimited" => i64::MAX,
+            v => v.parse().unwrap_or(0),
+        })
+        .unwrap_or(0);
+    (!cap_sys_nice && rtprio < i64::from(priority)).then(|| {
+        format!(
+            "SCHED_FIFO {priority} not permitted: no CAP_SYS_NICE and the rtprio limit is {rtprio}"
+        )
+    })
+}
+
+/// The first line of a run's logs saying a SCHED_FIFO request was refused.
+fn fifo_refused_in_logs(dir: &Path) -> Option<String> {
+    let entries = std::fs::read_dir(dir.join("logs")).ok()?;
+    entries.flatten().find_map(|e| {
+        let text = std::fs::read_to_string(e.path()).ok()?;
+        text.lines()
+            .find(|l| l.contains("the loop runs on the normal scheduler"))
+            .map(|l| format!("{}: {l}", e.file_name().to_string_lossy()))
+    })
+}
+
 /// One sense-to-actuate run: `variant` is `configured` or `pipeline` (no modelled camera
-/// delay, a frame every physics tick).
+/// delay, a frame every physics tick); `fifo` runs the agents at that SCHED_FIFO priority.
 fn sense_case(
     index: usize,
     variant: &str,
     trigger: AgentTrigger,
+    fifo: Option<i32>,
     secs: f64,
     out: &Path,
 ) -> anyhow::Result<SenseResult> {
     let mut s = base(index, secs)?;
     s.agents.trigger = trigger;
+    s.agents.fifo_priority = fifo;
     let trigger_name = trigger_name(trigger);
+    let sched = fifo.map_or("normal".to_string(), |p| format!("fifo:{p}"));
     if variant == "pipeline" {
         // No modelled camera delay, a frame every physics tick: what is left is the chain of
         // processes and their wake-ups.
@@ -228,15 +309,21 @@ fn sense_case(
         .map(|t| t.period_ms)
         .fold(0.0, f64::max);
     let world_tick_us = 1e6 / s.world.rate_hz;
-    let dir = out.join(format!("sense-{}-{variant}-{trigger_name}", s.name));
-    eprintln!("  sense n = {n} {variant} trigger {trigger_name} ({secs} s)");
+    let dir = out.join(format!(
+        "sense-{}-{variant}-{trigger_name}-{}",
+        s.name,
+        sched.replace(':', "")
+    ));
     let mut r = SenseResult {
         scenario: s.name.clone(),
         n,
         variant: variant.into(),
         trigger: trigger_name.into(),
+        sched,
+        skipped: fifo.and_then(fifo_refusal),
         estimate_to_control_p99_us: None,
         agent_pipeline_p99_us: None,
+        per_agent: Vec::new(),
         agent_compute_p99_us: None,
         period_ms,
         configured_latency_ms: latency_ms,
@@ -254,6 +341,17 @@ fn sense_case(
         outcome: String::new(),
         error: None,
     };
+    if let Some(why) = &r.skipped {
+        eprintln!(
+            "  sense n = {n} {variant} trigger {trigger_name} {}: skipped, {why}",
+            r.sched
+        );
+        return Ok(r);
+    }
+    eprintln!(
+        "  sense n = {n} {variant} trigger {trigger_name} {} ({secs} s)",
+        r.sched
+    );
     match run_scenario(&s, &dir) {
         Ok(report) => {
             let lat = &report["latency"];
@@ -264,15 +362,40 @@ fn sense_case(
             r.p99_minus_latency_us = r.p99_us - latency_ms * 1e3;
             r.outcome = report["outcome"].as_str().unwrap_or("").into();
             r.error = run_error(&report, &dir);
+            if fifo.is_some()
+                && let Some(line) = fifo_refused_in_logs(&dir)
+            {
+                // The run happened, but not at SCHED_FIFO: its figures are not this variant's.
+                r.skipped = Some(format!("SCHED_FIFO refused at run time ({line})"));
+            }
             let agents = agent_stats(&dir, n);
             r.estimate_to_control_p99_us = worst(&agents, &["estimate_to_control_us"]);
             r.agent_pipeline_p99_us = worst(&agents, &["pipeline_us"]);
             r.agent_compute_p99_us = worst(&agents, &["loop_summary", "compute_us"]);
             r.estimate_to_control_goal_us = r.agent_compute_p99_us.map(|c| c + 100.0);
+            r.per_agent = agents.iter().map(agent_sense).collect();
         }
         Err(e) => r.error = Some(format!("{e:#}")),
     }
     Ok(r)
+}
+
+/// An agent's p99s from its stats file.
+fn agent_sense(stats: &Value) -> AgentSense {
+    let p99 = |path: &[&str]| path.iter().fold(stats, |v, p| &v[*p])["p99"].as_f64();
+    AgentSense {
+        robot: stats["name"]
+            .as_str()
+            .and_then(|n| n.strip_prefix("robot-"))
+            .and_then(|i| i.parse().ok())
+            .unwrap_or(usize::MAX),
+        estimate_to_control_p99_us: p99(&["estimate_to_control_us"]),
+        estimate_to_wake_p99_us: p99(&["estimate_to_wake_us"]),
+        wake_to_received_p99_us: p99(&["wake_to_received_us"]),
+        received_to_control_p99_us: p99(&["received_to_control_us"]),
+        compute_p99_us: p99(&["loop_summary", "compute_us"]),
+        pipeline_p99_us: p99(&["pipeline_us"]),
+    }
 }
 
 fn trigger_name(trigger: AgentTrigger) -> &'static str {
@@ -540,4 +663,80 @@ pub fn control_step(quick: bool) -> Vec<ControlStepResult> {
         });
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use caging_runtime::rt_loop::{LoopHistograms, LoopSummary, Percentiles};
+    use caging_runtime::stats::AgentStats;
+
+    fn p99(v: f64) -> Option<Percentiles> {
+        Some(Percentiles {
+            p50: v / 2.0,
+            p99: v,
+            max: v * 2.0,
+        })
+    }
+
+    #[test]
+    fn an_agents_stats_file_gives_every_figure_of_its_sense_row() {
+        let stats = AgentStats {
+            name: "robot-5".into(),
+            loop_summary: LoopSummary {
+                compute_us: Percentiles {
+                    p50: 10.0,
+                    p99: 31.0,
+                    max: 40.0,
+                },
+                ..LoopSummary::default()
+            },
+            histograms: LoopHistograms::default(),
+            rejected_estimates: 0,
+            rejected_statuses: 0,
+            gaps_noticed: 0,
+            telemetry_overruns: 0,
+            cpu: None,
+            estimate_to_control_us: p99(150.0),
+            pipeline_us: p99(400.0),
+            estimate_to_wake_us: p99(110.0),
+            wake_to_received_us: p99(4.0),
+            received_to_control_us: p99(30.0),
+        };
+        let json = serde_json::to_value(&stats).unwrap();
+        let row = agent_sense(&json);
+        assert_eq!(row.robot, 5);
+        assert_eq!(row.estimate_to_control_p99_us, Some(150.0));
+        assert_eq!(row.pipeline_p99_us, Some(400.0));
+        assert_eq!(row.estimate_to_wake_p99_us, Some(110.0));
+        assert_eq!(row.wake_to_received_p99_us, Some(4.0));
+        assert_eq!(row.received_to_control_p99_us, Some(30.0));
+        assert_eq!(row.compute_p99_us, Some(31.0));
+    }
+
+    #[test]
+    fn an_agent_that_measured_nothing_leaves_its_sense_row_empty() {
+        let row = agent_sense(&serde_json::json!({ "name": "robot-0" }));
+        assert_eq!(row.robot, 0);
+        assert_eq!(row.estimate_to_control_p99_us, None);
+        assert_eq!(row.estimate_to_wake_p99_us, None);
+    }
+
+    #[test]
+    fn fifo_is_refused_without_cap_sys_nice_and_without_an_rtprio_limit_that_high() {
+        let no_caps = "Name:\tcaging\nCapEff:\t0000000000000000\n";
+        let sys_nice = "CapEff:\t0000000000800000\n";
+        let limits = |soft: &str| {
+            format!(
+                "Limit                     Soft Limit           Hard Limit           Units\n\
+                 Max realtime priority     {soft:<20} {soft:<20}\n"
+            )
+        };
+        let refused = fifo_refusal_from(no_caps, &limits("0"), 20).expect("refused");
+        assert!(refused.contains("SCHED_FIFO 20") && refused.contains("limit is 0"));
+        assert_eq!(fifo_refusal_from(sys_nice, &limits("0"), 20), None);
+        assert_eq!(fifo_refusal_from(no_caps, &limits("20"), 20), None);
+        assert!(fifo_refusal_from(no_caps, &limits("19"), 20).is_some());
+        assert_eq!(fifo_refusal_from(no_caps, &limits("unlimited"), 99), None);
+    }
 }

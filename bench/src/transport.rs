@@ -23,8 +23,8 @@ use anyhow::{Context, bail};
 use caging_runtime::clock::monotonic_ns;
 use caging_runtime::liveliness::remove_run;
 use caging_runtime::{
-    Control, IpcNode, Limits, Publisher, RunNamespace, Subscriber, Topic, WorldState, ZeroValid,
-    create_node,
+    Control, IpcNode, Limits, MAX_ROBOTS, Pose2, Publisher, RunNamespace, Subscriber, Topic,
+    Twist2, WorldState, ZeroValid, create_node,
 };
 use hdrhistogram::Histogram;
 use iceoryx2::port::listener::Listener;
@@ -52,6 +52,11 @@ pub enum Transport {
     OursCopy,
     /// iceoryx2 used directly, with the same QoS.
     Iceoryx2,
+    /// Raw iceoryx2 whose receiver also reads, in place and without checking them, the bytes
+    /// our validation reads (WorldState: the header and the robots in use; Control: its id,
+    /// drive and command). Between raw and ours: ours / this is the validation's own work,
+    /// this / raw the cache lines it has to bring over.
+    Iceoryx2Read,
     Uds,
     Udp,
     /// In-process crossbeam channel between two threads (the floor).
@@ -64,6 +69,7 @@ impl Transport {
             Transport::Ours => "ours",
             Transport::OursCopy => "ours-copy",
             Transport::Iceoryx2 => "iceoryx2",
+            Transport::Iceoryx2Read => "iceoryx2-read",
             Transport::Uds => "uds",
             Transport::Udp => "udp",
             Transport::Crossbeam => "crossbeam",
@@ -452,6 +458,33 @@ impl Echo for OursEnd {
     }
 }
 
+fn pose_bits(p: &Pose2) -> u64 {
+    p.x.to_bits() ^ p.y.to_bits() ^ p.theta.to_bits()
+}
+
+fn twist_bits(t: &Twist2) -> u64 {
+    t.vx.to_bits() ^ t.vy.to_bits() ^ t.omega.to_bits()
+}
+
+/// Every field `WorldState`'s validation reads, folded without checking any: the same loads
+/// (the same cache lines of the sample), none of the comparisons.
+fn read_world_state_checked_bytes(w: &WorldState) -> u64 {
+    let n = (w.robot_count as usize).min(MAX_ROBOTS);
+    let mut acc = u64::from(w.robot_count)
+        ^ pose_bits(&w.object_pose)
+        ^ twist_bits(&w.object_twist)
+        ^ u64::from(w.object_at_goal);
+    for r in &w.robots[..n] {
+        acc ^= pose_bits(&r.pose) ^ twist_bits(&r.twist) ^ u64::from(r.alive | r.present);
+    }
+    acc
+}
+
+/// Every field `Control`'s validation reads, folded without checking any.
+fn read_control_checked_bytes(c: &Control) -> u64 {
+    u64::from(c.robot_id) ^ u64::from(c.drive) ^ twist_bits(&c.command)
+}
+
 /// Opens a pub-sub service with the QoS our ports give the WorldState topic (buffer 4, safe
 /// overflow, no history; see caging_runtime::ports::qos), so raw and ours differ only by the
 /// wrapper. A macro because the payload is a sized type or the `[u8]` slice.
@@ -487,6 +520,8 @@ enum RawPingSub {
 
 struct RawEnd {
     _node: IpcNode,
+    /// The peer reads what our validation reads ([`Transport::Iceoryx2Read`]).
+    read: bool,
     ping_pub: Option<RawPingPub>,
     ping_sub: Option<RawPingSub>,
     pong_pub: Option<IoxPublisher<ipc::Service, Control, ()>>,
@@ -501,7 +536,13 @@ fn port_err(what: &str) -> impl FnOnce(String) -> anyhow::Error + '_ {
 }
 
 impl RawEnd {
-    fn open(ns: &RunNamespace, payload: Payload, mode: Mode, peer: bool) -> anyhow::Result<Self> {
+    fn open(
+        ns: &RunNamespace,
+        payload: Payload,
+        mode: Mode,
+        peer: bool,
+        read: bool,
+    ) -> anyhow::Result<Self> {
         let node = create_node(ns, if peer { "bench-peer" } else { "bench" })?;
         let mut keep: Vec<Box<dyn std::any::Any>> = Vec::new();
         let (mut ping_pub, mut ping_sub) = (None, None);
@@ -588,6 +629,7 @@ impl RawEnd {
         };
         Ok(Self {
             _node: node,
+            read,
             ping_pub,
             ping_sub,
             pong_pub,
@@ -637,11 +679,22 @@ impl Pinger for RawEnd {
 impl Echo for RawEnd {
     fn next_ping(&mut self) -> anyhow::Result<Option<(u64, u64)>> {
         let sub = self.ping_sub.as_ref().expect("peer side");
+        let read = self.read;
         iox_receive(self.wake.as_ref(), PEER_IDLE, || {
             // The payload is readable in place the moment receive() returns: zero copy.
             Ok(match sub {
-                RawPingSub::World(s) => s.receive()?.map(|w| (w.tick, monotonic_ns())),
-                RawPingSub::Control(s) => s.receive()?.map(|c| (c.sequence, monotonic_ns())),
+                RawPingSub::World(s) => s.receive()?.map(|w| {
+                    if read {
+                        std::hint::black_box(read_world_state_checked_bytes(&w));
+                    }
+                    (w.tick, monotonic_ns())
+                }),
+                RawPingSub::Control(s) => s.receive()?.map(|c| {
+                    if read {
+                        std::hint::black_box(read_control_checked_bytes(&c));
+                    }
+                    (c.sequence, monotonic_ns())
+                }),
                 RawPingSub::Bytes(s) => s.receive()?.map(|b| {
                     let t = monotonic_ns();
                     (header(b.payload()).0, t)
@@ -885,9 +938,10 @@ fn peer(args: &PeerArgs) -> anyhow::Result<()> {
             ready("")?;
             serve(&mut end)
         }
-        Transport::Iceoryx2 => {
+        Transport::Iceoryx2 | Transport::Iceoryx2Read => {
             let ns = RunNamespace::new(&args.endpoint)?;
-            let mut end = RawEnd::open(&ns, payload, args.mode, true)?;
+            let read = args.transport == Transport::Iceoryx2Read;
+            let mut end = RawEnd::open(&ns, payload, args.mode, true, read)?;
             ready("")?;
             serve(&mut end)
         }
@@ -1053,6 +1107,7 @@ fn run_iox(
 ) -> anyhow::Result<Measured> {
     let ns = RunNamespace::new(&RunNamespace::generate_run_id())?;
     let outcome = (|| {
+        // The bench side of iceoryx2-read is raw iceoryx2's: only the peer reads more.
         let mut end: Box<dyn Pinger> = match transport {
             Transport::Ours | Transport::OursCopy => Box::new(OursEnd::open(
                 &ns,
@@ -1061,7 +1116,7 @@ fn run_iox(
                 false,
                 transport == Transport::OursCopy,
             )?),
-            _ => Box::new(RawEnd::open(&ns, payload, mode, false)?),
+            _ => Box::new(RawEnd::open(&ns, payload, mode, false, false)?),
         };
         let peer = Peer::spawn(transport, mode, payload, ns.run_id())?;
         let m = measure(end.as_mut(), samples)?;
@@ -1183,12 +1238,18 @@ fn run_crossbeam(mode: Mode, payload: Payload, samples: u64) -> anyhow::Result<M
     m
 }
 
-/// The cases the headline ratios compare (ours, ours-copy and raw iceoryx2 at one sample
+/// The cases the headline ratios compare (ours, ours-copy, raw iceoryx2 and raw reading what
+/// ours validates, at one sample
 /// size and mode) run in this many rounds, in turn, and each case's rounds are pooled: a load
 /// that changes during the bench then weighs on all three alike, instead of on whichever ran
 /// while it lasted.
 const ROUNDS: u64 = 5;
-const INTERLEAVED: [Transport; 3] = [Transport::Ours, Transport::OursCopy, Transport::Iceoryx2];
+const INTERLEAVED: [Transport; 4] = [
+    Transport::Ours,
+    Transport::OursCopy,
+    Transport::Iceoryx2,
+    Transport::Iceoryx2Read,
+];
 
 /// `INTERLEAVED`'s cases at `mode` and `payload`, run round by round in turn (the first of
 /// each round rotates), `samples` in all for each.
@@ -1228,7 +1289,7 @@ pub fn run_all(samples: u64) -> anyhow::Result<Vec<TransportResult>> {
     for mode in [Mode::Poll, Mode::Wait] {
         for payload in [Payload::Control, Payload::WorldState] {
             eprintln!(
-                "  ours, ours-copy, iceoryx2 {} {}: {ROUNDS} rounds in turn",
+                "  ours, ours-copy, iceoryx2, iceoryx2-read {} {}: {ROUNDS} rounds in turn",
                 mode.name(),
                 payload.arg()
             );
@@ -1249,15 +1310,20 @@ pub fn run_all(samples: u64) -> anyhow::Result<Vec<TransportResult>> {
         Transport::Ours,
         Transport::OursCopy,
         Transport::Iceoryx2,
+        Transport::Iceoryx2Read,
         Transport::Uds,
         Transport::Udp,
         Transport::Crossbeam,
     ] {
         for mode in [Mode::Poll, Mode::Wait] {
             for &payload in &sweep {
-                let ours = matches!(transport, Transport::Ours | Transport::OursCopy);
-                if ours && matches!(payload, Payload::Bytes(_)) {
-                    // Our ports carry only the fixed sample types; the sweep is raw iceoryx2.
+                let typed_only = matches!(
+                    transport,
+                    Transport::Ours | Transport::OursCopy | Transport::Iceoryx2Read
+                );
+                if typed_only && matches!(payload, Payload::Bytes(_)) {
+                    // Our ports carry only the fixed sample types (and iceoryx2-read reads
+                    // their fields); the sweep is raw iceoryx2.
                     continue;
                 }
                 // Big payloads cost 100s of µs per round trip; fewer samples keep the run short.
@@ -1272,9 +1338,10 @@ pub fn run_all(samples: u64) -> anyhow::Result<Vec<TransportResult>> {
                     .and_then(|case| case.3.take());
                 let measured = match transport {
                     _ if pooled.is_some() => Ok(pooled),
-                    Transport::Ours | Transport::OursCopy | Transport::Iceoryx2 => {
-                        run_iox(transport, mode, payload, n).map(Some)
-                    }
+                    Transport::Ours
+                    | Transport::OursCopy
+                    | Transport::Iceoryx2
+                    | Transport::Iceoryx2Read => run_iox(transport, mode, payload, n).map(Some),
                     Transport::Uds => run_uds(mode, payload, n).map(Some),
                     Transport::Udp if payload.bytes() > UDP_MAX => Ok(None),
                     Transport::Udp => run_udp(mode, payload, n).map(Some),
@@ -1322,6 +1389,20 @@ pub fn ratios(results: &[TransportResult]) -> Vec<super::Ratio> {
                     out.push(super::Ratio {
                         what: format!("{payload} {mode}: ours / {other}"),
                         ratio: ours / o,
+                    });
+                }
+            }
+            // Ours against raw plus the lines our validation reads: the validation's own work;
+            // and that against raw: what reading those lines costs.
+            if let Some(read) = find("iceoryx2-read", mode, payload).filter(|o| *o > 0.0) {
+                out.push(super::Ratio {
+                    what: format!("{payload} {mode}: ours / iceoryx2-read"),
+                    ratio: ours / read,
+                });
+                if let Some(raw) = find("iceoryx2", mode, payload).filter(|o| *o > 0.0) {
+                    out.push(super::Ratio {
+                        what: format!("{payload} {mode}: iceoryx2-read / iceoryx2"),
+                        ratio: read / raw,
                     });
                 }
             }
@@ -1387,6 +1468,30 @@ mod tests {
                 ("world_state poll: ours / uds", 0.25),
             ]
         );
+    }
+
+    #[test]
+    fn ratios_split_the_gap_to_raw_into_the_lines_read_and_the_validation_work() {
+        let results = [
+            result("ours", "poll", "world_state", 1.2),
+            result("iceoryx2", "poll", "world_state", 0.8),
+            result("iceoryx2-read", "poll", "world_state", 1.0),
+        ];
+        let ratios = ratios(&results);
+        let got = |what: &str| {
+            ratios
+                .iter()
+                .find(|r| r.what == what)
+                .map(|r| (r.ratio * 1e6).round() / 1e6)
+        };
+        assert_eq!(got("world_state poll: ours / iceoryx2"), Some(1.5));
+        assert_eq!(got("world_state poll: ours / iceoryx2-read"), Some(1.2));
+        assert_eq!(
+            got("world_state poll: iceoryx2-read / iceoryx2"),
+            Some(1.25)
+        );
+        // iceoryx2-read is a baseline split, never one of the alternatives ours is ranked on.
+        assert_eq!(got("world_state poll: iceoryx2-read / ours"), None);
     }
 
     #[test]

@@ -44,6 +44,12 @@ pub struct AgentPorts {
     pub estimate_to_control: LatencyRecorder,
     /// Realtime: truth stamp → Control publish, less the modelled perception latency.
     pub pipeline: LatencyRecorder,
+    /// `estimate_to_control` split at the cycle's start and at the end of its receive.
+    pub estimate_to_wake: LatencyRecorder,
+    pub wake_to_received: LatencyRecorder,
+    pub received_to_control: LatencyRecorder,
+    /// When this cycle's inputs were all received (monotonic ns; realtime, fresh estimate).
+    received_ns: u64,
     /// The perception latency the scenario models (ns), taken off `pipeline`.
     modelled_latency_ns: u64,
 }
@@ -66,6 +72,10 @@ impl AgentPorts {
             fresh_estimate: None,
             estimate_to_control: LatencyRecorder::default(),
             pipeline: LatencyRecorder::default(),
+            estimate_to_wake: LatencyRecorder::default(),
+            wake_to_received: LatencyRecorder::default(),
+            received_to_control: LatencyRecorder::default(),
+            received_ns: 0,
             modelled_latency_ns,
         })
     }
@@ -102,6 +112,13 @@ impl TaskPorts<Agent> for AgentPorts {
         input.rejected_estimate = rejected > self.rejected_before;
         self.rejected_before = rejected;
         input.rejected_samples = rejected + self.statuses.rejected();
+        if let (TimeBase::Wall, Some((published_ns, _))) = (cx.time_base, self.fresh_estimate) {
+            self.received_ns = caging_runtime::clock::monotonic_ns();
+            self.estimate_to_wake
+                .record_ns(cx.now_ns.saturating_sub(published_ns));
+            self.wake_to_received
+                .record_ns(self.received_ns.saturating_sub(cx.now_ns));
+        }
         Ok(())
     }
 
@@ -119,6 +136,8 @@ impl TaskPorts<Agent> for AgentPorts {
                     .saturating_sub(truth_ns)
                     .saturating_sub(self.modelled_latency_ns),
             );
+            self.received_to_control
+                .record_ns(sent_ns.saturating_sub(self.received_ns));
         }
         self.status_out.publish(&out.status)
     }
@@ -204,6 +223,9 @@ pub fn run(
             cpu: Some(cpu),
             estimate_to_control_us: wired.ports.estimate_to_control.percentiles_us(),
             pipeline_us: wired.ports.pipeline.percentiles_us(),
+            estimate_to_wake_us: wired.ports.estimate_to_wake.percentiles_us(),
+            wake_to_received_us: wired.ports.wake_to_received.percentiles_us(),
+            received_to_control_us: wired.ports.received_to_control.percentiles_us(),
         };
         write_stats(&path, &report)?;
     }

@@ -33,6 +33,17 @@ pub struct AgentStats {
     /// the same cycles (world-sim applies the command on its next tick).
     #[serde(default)]
     pub pipeline_us: Option<Percentiles>,
+    /// Where `estimate_to_control_us` goes, over the same cycles; the three add up to it per
+    /// cycle. Estimate publish → the cycle's start (the wake-up: notify, scheduling, and the
+    /// queue of processes ahead on the cores).
+    #[serde(default)]
+    pub estimate_to_wake_us: Option<Percentiles>,
+    /// The cycle's start → its inputs received (estimate, teammates' statuses).
+    #[serde(default)]
+    pub wake_to_received_us: Option<Percentiles>,
+    /// Inputs received → Control published (the task's step and the publish).
+    #[serde(default)]
+    pub received_to_control_us: Option<Percentiles>,
 }
 
 /// world-sim's figures at exit.
