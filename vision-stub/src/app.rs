@@ -265,8 +265,13 @@ pub fn run(
     if !lockstep {
         rt.wake_slack = Some(period * 3);
     }
-    // Above the agents it triggers when they run SCHED_FIFO (world-sim is above both).
-    let rt = rt.with_fifo_above(scenario.scenario.agents.fifo_priority, 1);
+    // When the agents run SCHED_FIFO, one level *below* them (world-sim is above both): an
+    // agent woken by its estimate preempts the rest of the frame's publishing, so each agent
+    // acts on its estimate at once instead of queueing behind the other agents' cycles
+    // (estimate → control is then a wake-up and one compute; the frame's later estimates wait
+    // for the agents ahead, which the truth → control budget has room for). Vision-stub still
+    // runs above every process on the normal scheduler.
+    let rt = rt.with_fifo_above(scenario.scenario.agents.fifo_priority, -1);
     let config = LoopConfig {
         name: NODE_NAME.to_string(),
         rt,
