@@ -1,5 +1,6 @@
 //! The agent's process step allocates nothing once warm: N cycles of taking in an estimate and
-//! every teammate's status, then deciding, count 0 allocations.
+//! every teammate's status, then deciding, count 0 allocations; nor does recording the
+//! latencies its ports keep per fresh estimate.
 //!
 //! This file holds a single test so nothing else runs in the process while it counts; the
 //! counter ([`caging_runtime::alloc_count`]) is per thread as well, so the harness's own
@@ -10,6 +11,7 @@ mod common;
 use caging_runtime::alloc_count::{
     Allocations, CountingAllocator, allocations_during, assert_counter_sees_allocations,
 };
+use caging_runtime::rt_loop::LatencyRecorder;
 use common::*;
 
 #[global_allocator]
@@ -39,4 +41,23 @@ fn the_agents_process_step_allocates_nothing_after_warm_up() {
             "{scenario}: allocated in {cycles} cycles"
         );
     }
+
+    // The agent's ports record each fresh estimate's latencies (estimate → control, its split
+    // at wake-up and receive, truth → control) into preallocated histograms: any value,
+    // beyond their range too, must not grow them.
+    let mut recorders: [LatencyRecorder; 5] = Default::default();
+    let ((), allocations) = allocations_during(|| {
+        for k in 0..10_000u64 {
+            for (i, r) in recorders.iter_mut().enumerate() {
+                r.record_ns(k.wrapping_mul(1_000_003).wrapping_shl(i as u32));
+            }
+        }
+        recorders[0].record_ns(u64::MAX);
+    });
+    assert_eq!(
+        allocations,
+        Allocations::NONE,
+        "the latency recorders allocated"
+    );
+    assert_eq!(recorders[0].count(), 10_001);
 }
