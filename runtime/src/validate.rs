@@ -143,7 +143,6 @@ impl WorldState {
     /// side by side. The loops receive a WorldState every tick and nearly all of them pass, so
     /// the receive path asks this first and names the field only for a sample that fails.
     fn plausible(&self, limits: &Limits) -> bool {
-        self.prefetch_checked_lines(limits);
         if self.robot_count != limits.robot_count || self.robot_count as usize > MAX_ROBOTS {
             return false;
         }
@@ -156,33 +155,6 @@ impl WorldState {
                 & ((robot.alive | robot.present) <= 1);
         }
         ok
-    }
-
-    /// Asks for every cache line the checks will read before the first check runs. The sample
-    /// was just written on another core, so each line is a cross-core transfer; the line count
-    /// comes from our own `limits` (not from the sample), so no request waits on one. A hint
-    /// only: it reads nothing and changes no result.
-    #[inline(always)]
-    fn prefetch_checked_lines(&self, limits: &Limits) {
-        #[cfg(target_arch = "x86_64")]
-        {
-            use core::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
-            const LINE: usize = 64;
-            let n = (limits.robot_count as usize).min(MAX_ROBOTS);
-            let start = (self as *const Self).cast::<i8>();
-            let end = core::mem::offset_of!(WorldState, robots)
-                + n * core::mem::size_of::<crate::samples::RobotTruth>();
-            let mut offset = 0;
-            while offset < end {
-                // SAFETY: a prefetch is a hint that never faults or reads into the program;
-                // it needs only SSE, which every x86_64 has. The address lies within the
-                // sample (`end` is at most its size), which lies in shared memory we map.
-                unsafe { _mm_prefetch::<_MM_HINT_T0>(start.wrapping_add(offset)) };
-                offset += LINE;
-            }
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        let _ = limits;
     }
 
     /// The first check that fails, in the order the fields are laid out.
