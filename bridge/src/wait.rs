@@ -17,6 +17,7 @@ use std::os::unix::net::UnixDatagram;
 use std::time::Duration;
 
 use anyhow::Context;
+use caging_runtime::fd_wait::{self, FdWaitError, Waited};
 use caging_runtime::lockstep::{POLL_SLICE, VISION_PARTICIPANT, estimate_participant};
 use caging_runtime::{IpcNode, MAX_ROBOTS, RunNamespace, Topic};
 use iceoryx2::port::listener::Listener;
@@ -128,7 +129,7 @@ impl OutboundWait {
 
     /// Sleeps until an event or a nudge comes, or for one poll period while the run is busy,
     /// or for [`IDLE_SLICE`]; drains what woke it.
-    pub fn wait(&mut self, now_ns: u64) -> std::io::Result<()> {
+    pub fn wait(&mut self, now_ns: u64) -> Result<(), FdWaitError> {
         let timeout = if now_ns < self.hot_until_ns {
             self.poll
         } else {
@@ -140,14 +141,10 @@ impl OutboundWait {
         Ok(())
     }
 
-    /// Blocks in `ppoll` on every event's descriptor and the nudge socket; says whether one
-    /// was readable (then drained).
-    fn block(&mut self, timeout: Duration) -> std::io::Result<bool> {
-        let mut fds: [libc::pollfd; MAX_FDS] = [libc::pollfd {
-            fd: -1,
-            events: libc::POLLIN,
-            revents: 0,
-        }; MAX_FDS];
+    /// Blocks on every event's descriptor and the nudge socket; says whether one was readable
+    /// (then drained).
+    fn block(&mut self, timeout: Duration) -> Result<bool, FdWaitError> {
+        let mut fds = [fd_wait::readable(-1); MAX_FDS];
         let descriptors =
             std::iter::once(self.nudged.as_raw_fd()).chain(self.heard.iter().map(|h| {
                 // SAFETY: the raw descriptor is only handed to ppoll below, while its listener
@@ -159,30 +156,10 @@ impl OutboundWait {
             slot.fd = fd;
             count += 1;
         }
-        let timespec = libc::timespec {
-            tv_sec: timeout.as_secs() as libc::time_t,
-            tv_nsec: timeout.subsec_nanos() as libc::c_long,
-        };
-        // SAFETY: `fds` holds `count` initialised pollfds we own, their descriptors belong to
-        // our listeners and socket, which outlive the call; the timespec is ours too.
-        let ready = unsafe {
-            libc::ppoll(
-                fds.as_mut_ptr(),
-                count as libc::nfds_t,
-                &timespec,
-                std::ptr::null(),
-            )
-        };
-        if ready < 0 {
-            let error = std::io::Error::last_os_error();
+        match fd_wait::wait(&mut fds[..count], timeout)? {
             // A signal (SIGTERM asking us to stop): the caller checks.
-            return match error.kind() {
-                std::io::ErrorKind::Interrupted => Ok(false),
-                _ => Err(error),
-            };
-        }
-        if ready == 0 {
-            return Ok(false);
+            Waited::TimedOut | Waited::Interrupted => return Ok(false),
+            Waited::Ready(_) => {}
         }
         let mut byte = [0u8; 16];
         while self.nudged.recv(&mut byte).is_ok() {}

@@ -7,6 +7,7 @@
 pub mod alloc_count;
 pub mod clock;
 pub mod driver;
+pub mod fd_wait;
 pub mod liveliness;
 pub mod lockstep;
 pub mod logging;

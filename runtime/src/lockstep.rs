@@ -237,23 +237,18 @@ impl Wake {
             if left_ns == 0 {
                 return Ok(false);
             }
-            // SAFETY: the descriptor belongs to our listener, which outlives this call; ppoll
-            // only reads the one pollfd and the timespec we own.
-            let ready = unsafe {
-                let mut fd = libc::pollfd {
-                    fd: self.listener.file_descriptor().native_handle(),
-                    events: libc::POLLIN,
-                    revents: 0,
-                };
-                let timeout = libc::timespec {
-                    tv_sec: (left_ns / 1_000_000_000) as libc::time_t,
-                    tv_nsec: (left_ns % 1_000_000_000) as libc::c_long,
-                };
-                libc::ppoll(&mut fd, 1, &timeout, std::ptr::null())
-            };
-            // 0: the deadline passed; < 0: interrupted by a signal (asking us to stop: the
-            // caller checks the flag). Otherwise the listener is readable: drain it above.
-            if ready <= 0 {
+            // SAFETY: the raw descriptor is only handed to ppoll, while our listener owns it;
+            // nothing reads or closes it behind iceoryx2's back.
+            let fd = unsafe { self.listener.file_descriptor().native_handle() };
+            let mut fds = [crate::fd_wait::readable(fd)];
+            // Timed out, or interrupted by a signal (asking us to stop: the caller checks the
+            // flag), or a failed wait (the caller's next wait tries again). Otherwise the
+            // listener is readable: drain it above.
+            let left = Duration::from_nanos(left_ns);
+            if !matches!(
+                crate::fd_wait::wait(&mut fds, left),
+                Ok(crate::fd_wait::Waited::Ready(_))
+            ) {
                 return Ok(false);
             }
         }

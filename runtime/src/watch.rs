@@ -241,30 +241,16 @@ fn wait_for_exits(
     owners.clear();
     for (i, fd) in watched.iter().enumerate() {
         if let Some(fd) = fd {
-            fds.push(libc::pollfd {
-                fd: fd.as_raw_fd(),
-                events: libc::POLLIN,
-                revents: 0,
-            });
+            fds.push(crate::fd_wait::readable(fd.as_raw_fd()));
             owners.push(i);
         }
     }
-    let timeout = libc::timespec {
-        tv_sec: timeout.as_secs() as libc::time_t,
-        tv_nsec: timeout.subsec_nanos() as libc::c_long,
-    };
-    // SAFETY: `fds` is a live array of `fds.len()` pollfds whose descriptors we own; ppoll
-    // writes only their `revents`. With no descriptor it is a plain sleep.
-    let ready = unsafe {
-        libc::ppoll(
-            fds.as_mut_ptr(),
-            fds.len() as libc::nfds_t,
-            &timeout,
-            std::ptr::null(),
-        )
-    };
-    if ready <= 0 {
-        // Timed out, or a signal (termination: the caller checks the flag).
+    // Timed out, or a signal (termination: the caller checks the flag); an error leaves the
+    // descriptors to the next wait, and the scan still finds the dead by their nodes.
+    if !matches!(
+        crate::fd_wait::wait(fds, timeout),
+        Ok(crate::fd_wait::Waited::Ready(_))
+    ) {
         return 0;
     }
     let mut exited = 0u64;
