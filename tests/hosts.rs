@@ -485,7 +485,7 @@ fn cutting_one_host_s_link_mid_transport_safe_stops_its_agents_and_the_rest_stil
     };
     // hexagon-6 cages with four: C holds two robots that are not ring neighbours.
     let mut cut_at: Option<(f64, u64)> = None;
-    let mut restored = false;
+    let mut restored: Option<u64> = None;
     let f = run_on_three_hosts(
         &net,
         test,
@@ -502,9 +502,9 @@ fn cutting_one_host_s_link_mid_transport_safe_stops_its_agents_and_the_rest_stil
                     cut_at = Some((t, monotonic_ns()));
                     eprintln!("{test}: cut host C's link at t={t:.1}s");
                 }
-                Some((t_cut, _)) if !restored && t >= t_cut + 5.0 => {
+                Some((t_cut, _)) if restored.is_none() && t >= t_cut + 5.0 => {
                     net.set_link("c", true);
-                    restored = true;
+                    restored = Some(monotonic_ns());
                     eprintln!("{test}: restored host C's link at t={t:.1}s");
                 }
                 _ => {}
@@ -538,5 +538,20 @@ fn cutting_one_host_s_link_mid_transport_safe_stops_its_agents_and_the_rest_stil
             ms(detected)
         );
     }
-    assert!(restored, "the run ended before the link was restored");
+    // The link back: the bridges reconnect by themselves, and C's heartbeats reach B again.
+    let restored_ns = restored.expect("the run ended before the link was restored");
+    for robot in [0, 2, 3, 5] {
+        let back = first_change(b, robot, restored_ns, |s| {
+            s["alive_mask"].as_u64().unwrap() & c_bits == c_bits
+        })
+        .unwrap_or_else(|| {
+            panic!(
+                "robot-{robot} on B never saw C's robots again: the bridges did not reconnect: {b}"
+            )
+        });
+        eprintln!(
+            "{test}: robot-{robot} (host B) saw host C's robots again {:.1} ms after the link came back",
+            (back - restored_ns) as f64 / 1e6
+        );
+    }
 }

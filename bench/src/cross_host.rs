@@ -140,12 +140,34 @@ fn print(results: &serde_json::Value) {
             number(c, "p50_us")
         );
     }
-    if let Some(w) = find(bridges, "world_state") {
-        let dropped = number(w, "dropped_percent");
-        println!(
-            "goal: ≤ {WORLD_STATE_DROP_GOAL_PERCENT} % WorldState dropped at 1 kHz: {dropped:.2} % ({})",
-            verdict(dropped <= WORLD_STATE_DROP_GOAL_PERCENT)
-        );
+    // The drop goal is the whole path's: both bridges' queues as well as Zenoh.
+    for way in [bridges, "bridged"] {
+        if let Some(w) = find(way, "world_state") {
+            let dropped = number(w, "dropped_percent");
+            println!(
+                "goal: ≤ {WORLD_STATE_DROP_GOAL_PERCENT} % WorldState dropped at 1 kHz ({way}): \
+                 {dropped:.2} %, p50 {:.1} µs, p99 {:.1} µs ({})",
+                number(w, "p50_us"),
+                number(w, "p99_us"),
+                verdict(dropped <= WORLD_STATE_DROP_GOAL_PERCENT)
+            );
+        }
+    }
+    for c in cases.iter().filter(|c| c["transport"] == "bridged") {
+        let cpu = &c["bridge_cpu"];
+        let at = |key: &str, i: usize| cpu[key][i].as_f64().unwrap_or(f64::NAN);
+        let pair = |key: &str| (at(key, 0), at(key, 1));
+        if cpu.is_object() {
+            let (idle_a, idle_b) = pair("idle_cpu_ms_per_s");
+            let (busy_a, busy_b) = pair("crossing_cpu_ms_per_s");
+            println!(
+                "bridge CPU ({}, sending / receiving bridge): idle {idle_a:.1} / {idle_b:.1} ms/s \
+                 over {:.0} s; while 1 kHz crosses {busy_a:.1} / {busy_b:.1} ms/s over {:.1} s",
+                c["sample"].as_str().unwrap_or("?"),
+                number(cpu, "idle_window_s"),
+                number(cpu, "crossing_window_s")
+            );
+        }
     }
     for r in results["runs"].as_array().unwrap_or(&empty) {
         println!(

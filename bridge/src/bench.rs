@@ -25,7 +25,7 @@ use serde::{Deserialize, Serialize};
 use zenoh::Wait;
 use zenoh::qos::CongestionControl;
 
-use crate::bridge::{BRIDGE_TUNING, Tuning, now_ns, zenoh_config_tuned};
+use crate::bridge::{BRIDGE_TUNING, Tuning, now_ns, tuning_from_env, zenoh_config_tuned};
 use crate::layout::{Wire, decode, encode};
 use crate::private_host::{KEEP_DIRS_VAR, PRIVATE_SHM_AND_TMP, kept_under_tmp};
 
@@ -91,6 +91,19 @@ pub struct CaseResult {
     pub p50_us: f64,
     pub p99_us: f64,
     pub max_us: f64,
+    /// The bridged case: what the two bridges' processes used.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bridge_cpu: Option<BridgeCpu>,
+}
+
+/// CPU time (utime + stime, from /proc/PID/stat) of the bridged case's two bridges, sending
+/// host's first: while they wait with nothing to carry, and while the case's samples cross.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct BridgeCpu {
+    pub idle_window_s: f64,
+    pub idle_cpu_ms_per_s: [f64; 2],
+    pub crossing_window_s: f64,
+    pub crossing_cpu_ms_per_s: [f64; 2],
 }
 
 /// One sense → actuate run's figures.
@@ -119,6 +132,50 @@ pub struct BenchResults {
 }
 
 const WARMUP_S: f64 = 1.0;
+
+/// The robots of the run the bench's samples belong to. Its bridges validate every sample
+/// against the run's robot count, as any subscriber does, so the samples must agree with it:
+/// a WorldState of another count is rejected before it leaves its host.
+const BENCH_ROBOTS: u32 = 1;
+
+/// How long the bridged case's bridges wait idle while their CPU is measured.
+const IDLE_WINDOW: Duration = Duration::from_secs(3);
+
+/// The samples the bench sends: all zeros but the robot count, valid for [`BENCH_ROBOTS`].
+fn bench_world_state() -> WorldState {
+    let mut world = zero::<WorldState>();
+    world.robot_count = BENCH_ROBOTS;
+    world
+}
+
+fn bench_control() -> Control {
+    zero::<Control>()
+}
+
+fn bench_limits() -> Limits {
+    Limits::for_robots(BENCH_ROBOTS)
+}
+
+/// CPU time a process has used so far (utime + stime in /proc/PID/stat), in seconds.
+fn cpu_seconds(pid: u32) -> anyhow::Result<f64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat"))?;
+    // The fields after the command name, which is in parentheses and may hold spaces.
+    let rest = stat
+        .rsplit_once(')')
+        .map(|(_, rest)| rest)
+        .ok_or_else(|| anyhow::anyhow!("/proc/{pid}/stat has no command name"))?;
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    // utime and stime are fields 14 and 15 of the line; `rest` starts at field 3.
+    let ticks = |i: usize| -> anyhow::Result<f64> {
+        Ok(fields
+            .get(i - 3)
+            .ok_or_else(|| anyhow::anyhow!("/proc/{pid}/stat is short"))?
+            .parse::<u64>()? as f64)
+    };
+    // SAFETY: sysconf only reads a configuration value.
+    let per_second = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+    Ok((ticks(14)? + ticks(15)?) / per_second)
+}
 
 /// Two network namespaces with a veth pair between them, removed on drop.
 struct VethPair {
@@ -205,7 +262,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     if let Some(path) = args.json {
         let all = BenchResults {
             transport: "zenoh over TCP (veth)".to_string(),
-            bridge_case: Way::Zenoh(BRIDGE_TUNING, None).name(),
+            bridge_case: Way::Zenoh(tuning_from_env()?, None).name(),
             cases: results,
             runs,
         };
@@ -405,9 +462,8 @@ fn bridges(
         let child = Command::new("ip")
             .args(["netns", "exec", ns])
             .arg(exe)
-            .args([
-                "run", "--run-id", run_ids[0], "--host", host, "--robots", "1",
-            ])
+            .args(["run", "--run-id", run_ids[0], "--host", host, "--robots"])
+            .arg(BENCH_ROBOTS.to_string())
             .args(["--local-run-id", local])
             .args(args)
             .env("RUST_LOG", "warn")
@@ -494,6 +550,26 @@ fn case(
     };
     let apart = way != Way::Iceoryx2;
     let [a, b] = &pair.names;
+    let cpu_of = |bridges: &[BenchBridge; 2]| -> anyhow::Result<[f64; 2]> {
+        Ok([
+            cpu_seconds(bridges[0].0.id())?,
+            cpu_seconds(bridges[1].0.id())?,
+        ])
+    };
+    // Idle first: both bridges up, nothing published yet.
+    let idle = match &bridges_running {
+        Some(bridges) => {
+            let before = cpu_of(bridges)?;
+            std::thread::sleep(IDLE_WINDOW);
+            let after = cpu_of(bridges)?;
+            Some(per_second(before, after, IDLE_WINDOW.as_secs_f64()))
+        }
+        None => None,
+    };
+    let crossing_from = match &bridges_running {
+        Some(bridges) => Some((cpu_of(bridges)?, Instant::now())),
+        None => None,
+    };
     let receiver = peer(
         "receive",
         apart.then_some(b.as_str()),
@@ -515,26 +591,51 @@ fn case(
     );
     let mut result: CaseResult = serde_json::from_slice(&output.stdout)?;
     result.transport = way.name();
-    if way == Way::Bridged {
-        drop(bridges_running);
-        for run_id in &run_ids {
+    if let (Some(bridges), Some((before, since)), Some(idle)) =
+        (&bridges_running, crossing_from, idle)
+    {
+        let window = since.elapsed().as_secs_f64();
+        result.bridge_cpu = Some(BridgeCpu {
+            idle_window_s: IDLE_WINDOW.as_secs_f64(),
+            idle_cpu_ms_per_s: idle,
+            crossing_window_s: window,
+            crossing_cpu_ms_per_s: per_second(before, cpu_of(bridges)?, window),
+        });
+    }
+    // Only now is every process of the case gone (peers, then bridges): removing the run's
+    // resources earlier pulls them from under a process that still uses them.
+    drop(bridges_running);
+    if transport == "iceoryx2" {
+        let mut ids = run_ids.to_vec();
+        ids.dedup();
+        for run_id in &ids {
             caging_runtime::liveliness::remove_run(&RunNamespace::new(run_id)?)?;
         }
     }
     Ok(result)
 }
 
+/// CPU milliseconds per second of `window` between two readings of each bridge.
+fn per_second(before: [f64; 2], after: [f64; 2], window: f64) -> [f64; 2] {
+    [0, 1].map(|i| 1e3 * (after[i] - before[i]) / window)
+}
+
 /// One end of one case.
 pub fn peer(args: PeerArgs) -> anyhow::Result<()> {
     match (args.sample.as_str(), args.role.as_str()) {
-        ("control", "send") => send::<Control>(&args, Topic::Control(0), |v, seq, now| {
+        ("control", "send") => send(&args, Topic::Control(0), bench_control(), |v, seq, now| {
             v.sequence = seq;
             v.publish_stamp_ns = now;
         }),
-        ("world_state", "send") => send::<WorldState>(&args, Topic::WorldState, |v, seq, now| {
-            v.tick = seq;
-            v.truth_stamp_ns = now;
-        }),
+        ("world_state", "send") => send(
+            &args,
+            Topic::WorldState,
+            bench_world_state(),
+            |v, seq, now| {
+                v.tick = seq;
+                v.truth_stamp_ns = now;
+            },
+        ),
         ("control", "receive") => receive::<Control>(&args, Topic::Control(0), |v| {
             (v.sequence, v.publish_stamp_ns)
         }),
@@ -557,12 +658,12 @@ fn key(sample: &str) -> String {
 fn send<T: Wire>(
     args: &PeerArgs,
     topic: Topic,
+    mut value: T,
     stamp: impl Fn(&mut T, u64, u64),
 ) -> anyhow::Result<()> {
     let period = Duration::from_secs_f64(1.0 / args.rate_hz);
     let warmup = (WARMUP_S * args.rate_hz) as u64;
     let total = warmup + args.samples;
-    let mut value = zero::<T>();
     let start = Instant::now();
     let pace = |i: u64| {
         let due = start + period.mul_f64(i as f64);
@@ -700,21 +801,17 @@ fn receive<T: Wire>(
     } else {
         let namespace = RunNamespace::new(&args.run_id)?;
         let node = create_node(&namespace, "bench-receive")?;
-        let mut subscriber = Subscriber::<T>::create_recording(
-            &node,
-            &namespace,
-            topic,
-            Limits::for_robots(u32::from(topic != Topic::WorldState)),
-        )?;
+        let mut subscriber =
+            Subscriber::<T>::create_recording(&node, &namespace, topic, bench_limits())?;
         while !done.load(std::sync::atomic::Ordering::Relaxed) && Instant::now() < deadline {
             match subscriber.next()? {
                 Some(value) => note(&value, now_ns()),
                 None => std::thread::yield_now(),
             }
         }
+        // The case removes the run once every process of it is gone.
         drop(subscriber);
         drop(node);
-        let _ = caging_runtime::liveliness::remove_run(&namespace);
     }
     let latencies = latencies.lock().unwrap_or_else(|p| p.into_inner()).clone();
     let mut histogram = Histogram::<u64>::new(3)?;
@@ -733,7 +830,42 @@ fn receive<T: Wire>(
         p50_us: histogram.value_at_quantile(0.5) as f64 / 1e3,
         p99_us: histogram.value_at_quantile(0.99) as f64 / 1e3,
         max_us: histogram.max() as f64 / 1e3,
+        bridge_cpu: None,
     };
     println!("{}", serde_json::to_string(&result)?);
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use caging_runtime::Validate;
+
+    #[test]
+    fn the_bench_s_samples_pass_the_validation_its_bridges_apply() {
+        // The bridges run with `--robots BENCH_ROBOTS` and drop what fails these checks.
+        assert_eq!(bench_world_state().validate(&bench_limits()), Ok(()));
+        assert_eq!(bench_control().validate(&bench_limits()), Ok(()));
+        // What the bridged WorldState case once sent: no robots, so every one was dropped.
+        assert!(zero::<WorldState>().validate(&bench_limits()).is_err());
+    }
+
+    #[test]
+    fn a_process_s_cpu_time_is_read_from_its_stat_line() {
+        // Spinning uses CPU: the reading must move on (by one clock tick at least).
+        let before = cpu_seconds(std::process::id()).unwrap();
+        let give_up = Instant::now() + Duration::from_secs(60);
+        let mut spins = 0u64;
+        let after = loop {
+            spins = std::hint::black_box(spins + 1);
+            if spins.is_multiple_of(100_000) {
+                let now = cpu_seconds(std::process::id()).unwrap();
+                if now > before {
+                    break now;
+                }
+                assert!(Instant::now() < give_up, "CPU time stuck at {before} s");
+            }
+        };
+        assert!(after - before < 60.0, "{before} → {after}");
+    }
 }

@@ -23,8 +23,8 @@ use caging_runtime::clock::monotonic_ns;
 use caging_runtime::lockstep::{Waker, estimate_participant};
 use caging_runtime::ports::Sample;
 use caging_runtime::{
-    AgentStatus, Control, Estimate, IpcNode, Limits, MAX_ROBOTS, Publisher, RunNamespace, StepAck,
-    Subscriber, Topic, WorldState, create_node, shutdown,
+    AgentStatus, Control, Estimate, IpcNode, Limits, MAX_ROBOTS, Publisher, Rejection,
+    RunNamespace, StepAck, Subscriber, Topic, WorldState, create_node, shutdown,
 };
 use crossbeam_channel::{Receiver, Sender, TrySendError, bounded};
 use serde::Serialize;
@@ -99,6 +99,8 @@ pub struct BridgeConfig {
     /// Zenoh endpoints to listen on and to connect to (`tcp/10.0.0.1:7447`).
     pub listen: Vec<String>,
     pub connect: Vec<String>,
+    /// How Zenoh sends ([`BRIDGE_TUNING`] unless told): every host of a run must use the same.
+    pub tuning: Tuning,
     /// Samples each direction's queue holds before it drops.
     pub queue: usize,
     /// Pause of the outbound thread between sweeps of the routes that come with no event,
@@ -151,6 +153,8 @@ pub struct RouteCounters {
     pub send_failed: AtomicU64,
     /// Inbound estimates after which the agent's wake-up was raised.
     pub woken: AtomicU64,
+    /// Outbound samples this host published that failed validation here, so never left it.
+    pub local_rejected: AtomicU64,
 }
 
 /// One route's counters as written at exit.
@@ -165,6 +169,10 @@ pub struct RouteReport {
     pub send_failed: u64,
     /// Inbound estimates after which the local agent's wake-up event was raised.
     pub woken: u64,
+    /// Outbound samples published on this host that failed validation (wrong robot count,
+    /// say): they never crossed. Counted so a route that carries nothing says why.
+    #[serde(default)]
+    pub local_rejected: u64,
 }
 
 /// A local agent's status changed: its mode, or whom it counts alive.
@@ -208,6 +216,8 @@ pub enum BridgeError {
         #[source]
         source: Box<dyn std::error::Error + Send + Sync>,
     },
+    #[error("{TUNING_VAR}={value:?} is not a tuning: use queued or lowlatency")]
+    Tuning { value: String },
     #[error("cannot open the Zenoh session")]
     Session(#[source] Box<dyn std::error::Error + Send + Sync>),
     #[error("cannot declare Zenoh {what} on {key}")]
@@ -261,8 +271,27 @@ impl Tuning {
     }
 }
 
-/// The tuning the bridges use (BENCHMARKS.md, "Crossing hosts", measured both).
-pub const BRIDGE_TUNING: Tuning = Tuning::Queued;
+/// The tuning the bridges use. Low latency, from the figures (BENCHMARKS.md, "Crossing
+/// hosts", both side by side): Control p50 50 against 71 µs, WorldState p99 198 against
+/// 1058 µs, none dropped either way at 1 kHz. What it gives up is Zenoh's QoS priorities and
+/// batching, which a run does not use: every key is express, congestion drops, and the
+/// bridge's own bounded queues decide what is lost. The three-host test (link cut mid-run,
+/// restored, the bridges reconnect) passes with either; `caging-bridge run --tuning queued`
+/// or `CAGING_BRIDGE_TUNING=queued` brings back Zenoh's default.
+pub const BRIDGE_TUNING: Tuning = Tuning::Lowlatency;
+
+/// The environment variable that picks the tuning where `--tuning` is not given, so a launcher
+/// that does not pass the flag (`caging run --hosts`) can still choose it for all its hosts.
+pub const TUNING_VAR: &str = "CAGING_BRIDGE_TUNING";
+
+/// [`BRIDGE_TUNING`], or the one [`TUNING_VAR`] names.
+pub fn tuning_from_env() -> Result<Tuning, BridgeError> {
+    use clap::ValueEnum;
+    match std::env::var(TUNING_VAR) {
+        Ok(value) => Tuning::from_str(&value, true).map_err(|_| BridgeError::Tuning { value }),
+        Err(_) => Ok(BRIDGE_TUNING),
+    }
+}
 
 /// [`zenoh_config`] with the given transport tuning.
 pub fn zenoh_config_tuned(
@@ -349,9 +378,13 @@ impl Shared {
 pub fn run(config: BridgeConfig) -> Result<BridgeReport, BridgeError> {
     config.check()?;
     let namespace = RunNamespace::new(&config.local_run_id)?;
-    let session = zenoh::open(zenoh_config(&config.listen, &config.connect)?)
-        .wait()
-        .map_err(BridgeError::Session)?;
+    let session = zenoh::open(zenoh_config_tuned(
+        &config.listen,
+        &config.connect,
+        config.tuning,
+    )?)
+    .wait()
+    .map_err(BridgeError::Session)?;
     let shared = Arc::new(Shared {
         out_counters: config
             .outbound
@@ -505,6 +538,7 @@ pub fn run(config: BridgeConfig) -> Result<BridgeReport, BridgeError> {
     };
     tracing::info!(
         host = %config.host,
+        tuning = config.tuning.name(),
         outbound = ?config.outbound.iter().map(|t| route_name(*t)).collect::<Vec<_>>(),
         inbound = ?config.inbound.iter().map(|t| route_name(*t)).collect::<Vec<_>>(),
         "bridge running"
@@ -565,6 +599,7 @@ fn report(shared: &Shared, status_changes: Vec<StatusChange>) -> BridgeReport {
         rejected: c.rejected.load(Ordering::Relaxed),
         send_failed: c.send_failed.load(Ordering::Relaxed),
         woken: c.woken.load(Ordering::Relaxed),
+        local_rejected: c.local_rejected.load(Ordering::Relaxed),
     };
     let routes = config
         .outbound
@@ -657,6 +692,19 @@ enum LocalIn {
     Deaths(Subscriber<StepAck>),
 }
 
+impl LocalIn {
+    /// Samples its subscriber has dropped by validation so far, and the last reason.
+    fn rejected(&self) -> (u64, Option<Rejection>) {
+        match self {
+            LocalIn::World(s) => (s.rejected(), s.last_rejection()),
+            LocalIn::Estimate(s) => (s.rejected(), s.last_rejection()),
+            LocalIn::Control(s) => (s.rejected(), s.last_rejection()),
+            LocalIn::Status(s) => (s.rejected(), s.last_rejection()),
+            LocalIn::Deaths(s) => (s.rejected(), s.last_rejection()),
+        }
+    }
+}
+
 fn subscribe(
     node: &IpcNode,
     namespace: &RunNamespace,
@@ -737,6 +785,18 @@ fn poll_outbound(
                     })?
                 }
                 LocalIn::Deaths(s) => seen += s.for_each(|v| send(frame(v, &headers[4]), None))?,
+            }
+            // A sample that fails validation here is lost to every host: say so once.
+            let (rejected, why) = local.rejected();
+            if counters.local_rejected.swap(rejected, Ordering::Relaxed) == 0
+                && rejected > 0
+                && let Some(why) = why
+            {
+                tracing::warn!(
+                    "rejected a sample published on this host on {}, which no other host gets: \
+                     {why}",
+                    route_name(config.outbound[route])
+                );
             }
         }
         let now = monotonic_ns();
@@ -903,6 +963,7 @@ mod tests {
             local_robots: vec![],
             listen: vec![],
             connect: vec![],
+            tuning: BRIDGE_TUNING,
             queue: 8,
             poll: Duration::from_micros(50),
             announce_end: false,

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use caging_bridge::bridge::parse_route;
+use caging_bridge::bridge::{Tuning, parse_route};
 use caging_runtime::{Topic, logging, shutdown};
 use clap::{Parser, Subcommand};
 
@@ -58,6 +58,13 @@ struct RunArgs {
     /// Zenoh endpoint of another host.
     #[arg(long)]
     connect: Vec<String>,
+    /// How Zenoh sends: `lowlatency` writes each sample straight to the link from the thread
+    /// that puts it; `queued` (Zenoh's default) goes through its batching pipeline with QoS
+    /// priorities. Every host of a run must use the same (a mismatched pair does not connect).
+    /// Default: $CAGING_BRIDGE_TUNING when set, else the shipped tuning (BENCHMARKS.md,
+    /// "Crossing hosts", has both measured).
+    #[arg(long, value_enum)]
+    tuning: Option<Tuning>,
     /// Samples each direction's queue holds before dropping.
     #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u64).range(1..=65_536))]
     queue: u64,
@@ -116,6 +123,10 @@ fn bridge(args: RunArgs) -> anyhow::Result<()> {
         local_robots: args.local_robots,
         listen: args.listen,
         connect: args.connect,
+        tuning: match args.tuning {
+            Some(tuning) => tuning,
+            None => caging_bridge::bridge::tuning_from_env()?,
+        },
         queue: args.queue as usize,
         poll: Duration::from_micros(args.poll_us),
         announce_end: args.announce_end,

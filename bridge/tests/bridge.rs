@@ -357,3 +357,64 @@ fn a_forwarded_estimate_wakes_the_agent_that_waits_for_it_after_it_is_published(
     drop((publisher, wake, estimates, node_x, node_y));
     remove_runs(&[&ns_x, &ns_y]);
 }
+
+#[test]
+fn a_sample_that_fails_validation_on_its_own_host_is_counted_there_and_the_valid_ones_cross() {
+    use caging_runtime::WorldState;
+    let run_id = format!("bt{}e", std::process::id());
+    let endpoint = format!("tcp/127.0.0.1:{}", port(4));
+    let x = Bridge::start(
+        &run_id,
+        "X",
+        &["--out", "world_state", "--listen", &endpoint],
+    );
+    let y = Bridge::start(
+        &run_id,
+        "Y",
+        &["--in", "world_state", "--connect", &endpoint],
+    );
+    let ns_x = RunNamespace::new(&format!("{run_id}X")).unwrap();
+    let ns_y = RunNamespace::new(&format!("{run_id}Y")).unwrap();
+    let node_x = create_node(&ns_x, "test-x").unwrap();
+    let node_y = create_node(&ns_y, "test-y").unwrap();
+    let publisher = Publisher::<WorldState>::create(&node_x, &ns_x, Topic::WorldState).unwrap();
+    let mut worlds = Subscriber::<WorldState>::create_recording(
+        &node_y,
+        &ns_y,
+        Topic::WorldState,
+        Limits::for_robots(1),
+    )
+    .unwrap();
+    // The bridges run with one robot: a WorldState of none is rejected on X (it once made a
+    // whole benchmark case arrive empty without a word).
+    let mut wrong = WorldState::ZERO;
+    wrong.robot_count = 0;
+    let mut right = WorldState::ZERO;
+    right.robot_count = 1;
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let received = loop {
+        wrong.tick += 1;
+        right.tick = wrong.tick;
+        publisher.publish(&wrong).unwrap();
+        publisher.publish(&right).unwrap();
+        std::thread::sleep(Duration::from_millis(10));
+        if let Some(w) = worlds.latest().unwrap() {
+            break w;
+        }
+        assert!(Instant::now() < deadline, "no WorldState crossed in 30 s");
+    };
+    assert_eq!(received.robot_count, 1);
+    let report_x = x.stop();
+    let report_y = y.stop();
+    let out = route(&report_x, "world_state", "out");
+    assert!(out.local_rejected >= 1 && out.forwarded >= 1, "{out:?}");
+    // Only the wrong ones are rejected, only the right ones forwarded.
+    assert!(
+        out.local_rejected <= wrong.tick && out.forwarded <= right.tick,
+        "{} published of each: {out:?}",
+        wrong.tick
+    );
+    assert_eq!(route(&report_y, "world_state", "in").rejected, 0);
+    drop((publisher, worlds, node_x, node_y));
+    remove_runs(&[&ns_x, &ns_y]);
+}
