@@ -294,37 +294,66 @@ fn a_bridge_started_before_its_peer_listens_connects_once_the_peer_is_up() {
     control_route.remove();
 }
 
+/// Host X's bridge carrying `route` out (listening), host Y's carrying it in (connecting), and
+/// a node of the test's on each host's namespace.
+struct TwoHosts {
+    x: Bridge,
+    y: Bridge,
+    namespaces: [RunNamespace; 2],
+    nodes: [caging_runtime::IpcNode; 2],
+}
+
+impl TwoHosts {
+    fn start(tag: char, port_offset: u16, route: &str) -> Self {
+        let run_id = format!("bt{}{tag}", std::process::id());
+        let endpoint = format!("tcp/127.0.0.1:{}", port(port_offset));
+        let x = Bridge::start(&run_id, "X", &["--out", route, "--listen", &endpoint]);
+        let y = Bridge::start(&run_id, "Y", &["--in", route, "--connect", &endpoint]);
+        let ns = |host: &str| RunNamespace::new(&format!("{run_id}{host}")).unwrap();
+        let namespaces = [ns("X"), ns("Y")];
+        let nodes = [
+            create_node(&namespaces[0], "test-x").unwrap(),
+            create_node(&namespaces[1], "test-y").unwrap(),
+        ];
+        Self {
+            x,
+            y,
+            namespaces,
+            nodes,
+        }
+    }
+
+    /// Stops both bridges: X's counters, then Y's.
+    fn stop(self) -> (BridgeReport, BridgeReport, [RunNamespace; 2]) {
+        let Self {
+            x,
+            y,
+            namespaces,
+            nodes,
+        } = self;
+        let reports = (x.stop(), y.stop());
+        drop(nodes);
+        (reports.0, reports.1, namespaces)
+    }
+}
+
 #[test]
 fn a_forwarded_estimate_wakes_the_agent_that_waits_for_it_after_it_is_published() {
     use caging_runtime::Estimate;
     use caging_runtime::lockstep::{Wake, estimate_participant};
-    let run_id = format!("bt{}d", std::process::id());
-    let endpoint = format!("tcp/127.0.0.1:{}", port(3));
-    let x = Bridge::start(
-        &run_id,
-        "X",
-        &["--out", "estimate/0", "--listen", &endpoint],
-    );
-    let y = Bridge::start(
-        &run_id,
-        "Y",
-        &["--in", "estimate/0", "--connect", &endpoint],
-    );
-    let ns_x = RunNamespace::new(&format!("{run_id}X")).unwrap();
-    let ns_y = RunNamespace::new(&format!("{run_id}Y")).unwrap();
-    let node_x = create_node(&ns_x, "test-x").unwrap();
-    let node_y = create_node(&ns_y, "test-y").unwrap();
-    let publisher = Publisher::<Estimate>::create(&node_x, &ns_x, Topic::Estimate(0)).unwrap();
+    let hosts = TwoHosts::start('d', 3, "estimate/0");
+    let ([ns_x, ns_y], [node_x, node_y]) = (&hosts.namespaces, &hosts.nodes);
+    let publisher = Publisher::<Estimate>::create(node_x, ns_x, Topic::Estimate(0)).unwrap();
     // The agent's side on Y: its estimate subscriber, and its wake-up, which nothing on Y but
     // the bridge raises.
     let mut estimates = Subscriber::<Estimate>::create_recording(
-        &node_y,
-        &ns_y,
+        node_y,
+        ns_y,
         Topic::Estimate(0),
         Limits::for_robots(1),
     )
     .unwrap();
-    let wake = Wake::create(&node_y, &ns_y, &estimate_participant(0)).unwrap();
+    let wake = Wake::create(node_y, ns_y, &estimate_participant(0)).unwrap();
     let mut estimate = Estimate::ZERO;
     estimate.robot_count = 1;
     let in_ms = |ms: u64| caging_runtime::clock::monotonic_ns() + ms * 1_000_000;
@@ -350,37 +379,22 @@ fn a_forwarded_estimate_wakes_the_agent_that_waits_for_it_after_it_is_published(
     );
     let received = estimates.latest().unwrap();
     assert_eq!(received.map(|e| e.sequence), Some(1_000_000));
-    let report_y = y.stop();
-    x.stop();
+    drop((publisher, wake, estimates));
+    let (_, report_y, [ns_x, ns_y]) = hosts.stop();
     let r = route(&report_y, "estimate/0", "in");
     assert!(r.woken >= 1 && r.woken <= r.forwarded, "{r:?}");
-    drop((publisher, wake, estimates, node_x, node_y));
     remove_runs(&[&ns_x, &ns_y]);
 }
 
 #[test]
 fn a_sample_that_fails_validation_on_its_own_host_is_counted_there_and_the_valid_ones_cross() {
     use caging_runtime::WorldState;
-    let run_id = format!("bt{}e", std::process::id());
-    let endpoint = format!("tcp/127.0.0.1:{}", port(4));
-    let x = Bridge::start(
-        &run_id,
-        "X",
-        &["--out", "world_state", "--listen", &endpoint],
-    );
-    let y = Bridge::start(
-        &run_id,
-        "Y",
-        &["--in", "world_state", "--connect", &endpoint],
-    );
-    let ns_x = RunNamespace::new(&format!("{run_id}X")).unwrap();
-    let ns_y = RunNamespace::new(&format!("{run_id}Y")).unwrap();
-    let node_x = create_node(&ns_x, "test-x").unwrap();
-    let node_y = create_node(&ns_y, "test-y").unwrap();
-    let publisher = Publisher::<WorldState>::create(&node_x, &ns_x, Topic::WorldState).unwrap();
+    let hosts = TwoHosts::start('e', 4, "world_state");
+    let ([ns_x, ns_y], [node_x, node_y]) = (&hosts.namespaces, &hosts.nodes);
+    let publisher = Publisher::<WorldState>::create(node_x, ns_x, Topic::WorldState).unwrap();
     let mut worlds = Subscriber::<WorldState>::create_recording(
-        &node_y,
-        &ns_y,
+        node_y,
+        ns_y,
         Topic::WorldState,
         Limits::for_robots(1),
     )
@@ -404,8 +418,8 @@ fn a_sample_that_fails_validation_on_its_own_host_is_counted_there_and_the_valid
         assert!(Instant::now() < deadline, "no WorldState crossed in 30 s");
     };
     assert_eq!(received.robot_count, 1);
-    let report_x = x.stop();
-    let report_y = y.stop();
+    drop((publisher, worlds));
+    let (report_x, report_y, [ns_x, ns_y]) = hosts.stop();
     let out = route(&report_x, "world_state", "out");
     assert!(out.local_rejected >= 1 && out.forwarded >= 1, "{out:?}");
     // Only the wrong ones are rejected, only the right ones forwarded.
@@ -415,6 +429,5 @@ fn a_sample_that_fails_validation_on_its_own_host_is_counted_there_and_the_valid
         wrong.tick
     );
     assert_eq!(route(&report_y, "world_state", "in").rejected, 0);
-    drop((publisher, worlds, node_x, node_y));
     remove_runs(&[&ns_x, &ns_y]);
 }
