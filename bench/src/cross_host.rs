@@ -180,6 +180,12 @@ fn print(results: &serde_json::Value) {
             number(r, "launcher_truth_to_control_p99_us"),
             r["outcome"].as_str().unwrap_or("?")
         );
+        if let Some(cpu) = r["main_bridge_cpu_s_per_sim_s"].as_f64() {
+            println!(
+                "  the main host's bridge: {:.1} ms of CPU per simulated second",
+                1e3 * cpu
+            );
+        }
     }
 }
 

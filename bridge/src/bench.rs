@@ -118,6 +118,10 @@ pub struct RunResult {
     /// The launcher's truth stamp → Control received (polled every 2 ms: an upper bound).
     pub launcher_truth_to_control_p50_us: f64,
     pub launcher_truth_to_control_p99_us: f64,
+    /// Agents on the other host: CPU seconds the main host's bridge used per simulated second
+    /// (its launcher's `cpu.json` and `report.json`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub main_bridge_cpu_s_per_sim_s: Option<f64>,
 }
 
 /// Everything `caging-bridge bench` measured.
@@ -245,6 +249,12 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     if !args.no_runs {
         for cross_host in [false, true] {
             let run = sense_actuate(&exe, &pair, &args, cross_host)?;
+            if let Some(cpu) = run.main_bridge_cpu_s_per_sim_s {
+                println!(
+                    "main host's bridge: {:.1} ms of CPU per simulated second",
+                    1e3 * cpu
+                );
+            }
             println!(
                 "sense → actuate, {:<26} agents' pipeline p50 {:>8.1} µs  p99 {:>8.1} µs; \
                  launcher truth → Control p50 {:>8.1} µs  p99 {:>8.1} µs ({})",
@@ -383,7 +393,20 @@ fn sense_actuate(
     anyhow::ensure!(!p50s.is_empty(), "no agent wrote its pipeline figures");
     p50s.sort_by(f64::total_cmp);
     let launcher = &report["latency"]["truth_to_control_us"];
+    let main_bridge_cpu_s_per_sim_s = if cross_host {
+        let cpu = read(main_out.join("cpu.json"))?;
+        let bridge = cpu["processes"]
+            .as_array()
+            .and_then(|all| all.iter().find(|p| p["name"] == "bridge"))
+            .ok_or_else(|| anyhow::anyhow!("the main host's cpu.json has no bridge"))?;
+        let seconds = |key: &str| bridge[key].as_f64().unwrap_or(f64::NAN);
+        let sim_s = report["sim_time_s"].as_f64().unwrap_or(f64::NAN);
+        Some((seconds("user_s") + seconds("system_s")) / sim_s)
+    } else {
+        None
+    };
     Ok(RunResult {
+        main_bridge_cpu_s_per_sim_s,
         placement: placement.to_string(),
         outcome: report["outcome"].as_str().unwrap_or("?").to_string(),
         agent_pipeline_p50_us: p50s[p50s.len() / 2],
