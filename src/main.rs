@@ -234,8 +234,10 @@ fn print_margins(resolved: &caging_runtime::ResolvedScenario) {
     println!("reapproach_gap_m = {:.4}", c.reapproach_gap);
     let f = resolved.feasibility(resolved.robot_count());
     println!(
-        "feasible = {}        # longest ring {:.3} m vs {:.3} m needed; at least {} robots",
-        f.feasible, f.reach, f.ring_perimeter, f.min_robots
+        "feasible = {}        # smallest team the winding test admits: {}",
+        f.feasible,
+        f.min_robots
+            .map_or_else(|| "none up to 64".to_string(), |m| m.to_string())
     );
     if let Some(reason) = resolved.infeasible_reason(resolved.robot_count()) {
         println!("# {reason}");

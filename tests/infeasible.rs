@@ -6,13 +6,31 @@ mod common;
 use std::time::Duration;
 
 use caging::report::Outcome;
+use caging_runtime::Scenario;
 use common::*;
 
 #[test]
-fn square_four_with_one_robot_killed_early_ends_infeasible_not_timeout() {
+fn the_rod_against_full_rotation_losing_one_robot_of_its_smallest_team_ends_infeasible() {
     let _group = one_group_at_a_time();
-    let out = out_dir("infeasible-square-3");
-    let path = scenario("square-4.toml");
+    let out = out_dir("infeasible-rod");
+    let folder = out_dir("infeasible-rod-scenario");
+    std::fs::create_dir_all(&folder).unwrap();
+    // The smallest team the winding test admits, so one loss leaves too few.
+    let text = std::fs::read_to_string(scenario("rod-full-rotation.toml")).unwrap();
+    let shipped = Scenario::from_toml(&text, "rod-full-rotation.toml").unwrap();
+    let min = shipped
+        .resolve()
+        .unwrap()
+        .feasibility(shipped.robots.count)
+        .min_robots
+        .expect("a team of up to 64 discs cages the rod against full rotation");
+    assert!(min > 3 && min < shipped.robots.count, "{min}");
+    let text = text.replace(
+        &format!("count = {}", shipped.robots.count),
+        &format!("count = {min}"),
+    );
+    let path = folder.join("rod-smallest-team.toml");
+    std::fs::write(&path, text).unwrap();
     let output = run_caging(
         &[
             "run",
@@ -29,10 +47,10 @@ fn square_four_with_one_robot_killed_early_ends_infeasible_not_timeout() {
     let stderr = String::from_utf8_lossy(&output.stderr);
     let report = run_report(&out);
     assert_eq!(report.outcome, Outcome::Infeasible, "{}", report.reason);
+    let told = format!("infeasible: {} robots of footprint disc", min - 1);
+    assert!(report.reason.starts_with(&told), "{}", report.reason);
     assert!(
-        report
-            .reason
-            .starts_with("infeasible: 3 robots of footprint disc"),
+        report.reason.contains(&format!("at least {min} robots")),
         "{}",
         report.reason
     );
@@ -42,7 +60,8 @@ fn square_four_with_one_robot_killed_early_ends_infeasible_not_timeout() {
         report.sim_time_s
     );
     // The progress names the reason as the loss happens.
-    assert!(stderr.contains("infeasible: 3 robots"), "{stderr}");
+    assert!(stderr.contains(&told), "{stderr}");
     assert_eq!(output.status.code(), Some(1));
     assert_clean_run(&report);
+    let _ = std::fs::remove_dir_all(&folder);
 }

@@ -13,7 +13,8 @@
 //! - [`controller`]: the switched controller of Fig. 8 (eqs. 3-6), whose MaintainClosure mode
 //!   keeps closure (eq. 7, Proposition 4).
 //! - [`margins`]: the band, slot radius and length thresholds derived from the geometry, the
-//!   team size and the perception error, and the closed-form feasibility test.
+//!   team size and the perception error.
+//! - [`feasibility`]: whether a team can ever make the closure claim at the band (sound).
 //! - [`ring`]: the counter-clockwise order of the living robots about the object.
 //! - [`c_space`]: robot footprints and their C-obstacles, for the two checks below.
 //! - [`truth`]: exact translational caging from true poses, for monitoring (allocates).
@@ -78,6 +79,7 @@ pub mod closure;
 pub mod constraint;
 pub mod controller;
 pub mod difference_body;
+pub mod feasibility;
 pub mod margins;
 pub mod polygon;
 pub mod ring;

@@ -19,22 +19,18 @@
 //!   close), δ2 below the overlap the slots give. The slot radius is the ring at which
 //!   neighbours read G*, never inside R_c.
 //!
-//! Feasibility (closed form): a pair can read G ≤ δ1 only if its reference points are at most
-//! h_D(u) + 2r + δ1 apart, u the pair's direction (G ≥ |d| − h_D(û) − 2r). A ring of n robots
-//! whose chords turn evenly (by 2π/n, the shape the slots give it) is then at most
-//! max_θ Σ_k h_D(θ + 2πk/n) + n·(2r + δ1) long, while a ring of robots outside the object is
-//! at least as long as the boundary of O ⊕ B_ρ (ρ the footprint's inradius, the disc radius
-//! for discs). A team whose longest ring is shorter can never close.
+//! Feasibility: [`crate::feasibility`], a necessary condition for a team to make the closure
+//! claim at δ1 (a sound "infeasible"), worked out on first use and cached, never in
+//! [`Margins::derive`] (every agent derives the margins at start).
 
-use crate::MAX_ROBOTS;
 use crate::closure::ClosureMode;
 use crate::constraint::{CageGeometry, RobotShape, ShapeError};
 use crate::controller::ControllerConfig;
+pub use crate::feasibility::MIN_TEAM;
+use crate::feasibility::{PairSet, Resolution, WindingProblem};
 use crate::polygon::ConvexPolygon;
 use std::f64::consts::PI;
-
-/// Fewer robots than this never cage a convex object.
-pub const MIN_TEAM: usize = 3;
+use std::sync::OnceLock;
 
 /// What the margins are derived from, besides the object and the footprint.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -98,17 +94,13 @@ pub struct Margins {
     /// Largest spacing of a pair's reference points at which G ≤ δ1 is possible in the most
     /// favourable direction (m).
     pub spacing_max: f64,
-    /// Smallest team that passes the feasibility test.
-    pub min_robots: usize,
-    /// Σ_k h_D over m evenly turning chords, maximised over the ring's rotation, by m (index
-    /// 0 to the team size: a team only shrinks).
+    /// The geometry of the feasibility test (none when deserialised: then nothing is ruled
+    /// out).
     #[serde(skip)]
-    pub chord_support: Vec<f64>,
-    /// 2r of the pair spacing bound (m).
+    pub winding: Option<WindingProblem>,
+    /// The smallest team the feasibility test admits, once worked out.
     #[serde(skip)]
-    pub pair_inflation: f64,
-    /// Perimeter of the shortest ring about the object (m).
-    pub ring_perimeter: f64,
+    smallest: OnceLock<Option<usize>>,
     /// The closure the feasibility test is for ([`Margins::with_closure`]).
     #[serde(default)]
     pub closure: ClosureMode,
@@ -164,13 +156,10 @@ pub enum MarginError {
 pub struct Feasibility {
     /// Team size tested.
     pub robots: usize,
-    /// The longest ring the team can close (m).
-    pub reach: f64,
-    /// Perimeter of the shortest ring (m).
-    pub ring_perimeter: f64,
-    /// Smallest team that passes the test.
-    pub min_robots: usize,
-    /// n ≥ 3 and the longest ring reaches round the object.
+    /// Smallest team that passes the test; `None` when no team of up to
+    /// [`crate::MAX_ROBOTS`] does.
+    pub min_robots: Option<usize>,
+    /// n ≥ 3 and the test finds a chain of n robots that may close.
     pub feasible: bool,
 }
 
@@ -201,12 +190,6 @@ fn inradius_about_origin(p: &ConvexPolygon) -> f64 {
             (e.perp_dot(-a) / e.length()).abs()
         })
         .fold(f64::INFINITY, f64::min)
-}
-
-fn perimeter(p: &ConvexPolygon) -> f64 {
-    let v = p.vertices();
-    let n = v.len();
-    (0..n).map(|i| (v[(i + 1) % n] - v[i]).length()).sum()
 }
 
 impl Margins {
@@ -279,33 +262,15 @@ impl Margins {
         let slot_radius = cage_radius.max(clearance_radius);
         let contact_tolerance = (k * sigma).max(0.005);
         let approach_tolerance = 0.5 * clearance.max(0.02);
-        // The rotation θ that maximises the sum, sampled finely and then refined; h_D is
-        // Lipschitz (constant h_max), so the sampled maximum plus that constant times the
-        // step bounds the true one from above.
-        const SAMPLES: usize = 1024;
-        let step = 2.0 * PI / SAMPLES as f64;
-        let chord_support: Vec<f64> = (0..=n.min(MAX_ROBOTS))
-            .map(|m| {
-                if m == 0 {
-                    return 0.0;
-                }
-                let sum = |theta: f64| -> f64 {
-                    (0..m)
-                        .map(|k| {
-                            let a = theta + 2.0 * PI * k as f64 / m as f64;
-                            body.support(glam::DVec2::from_angle(a))
-                        })
-                        .sum()
-                };
-                let best = (0..SAMPLES / m.max(1) + 1)
-                    .map(|i| sum(i as f64 * step))
-                    .fold(f64::NEG_INFINITY, f64::max);
-                (best + m as f64 * h_max * step).min(m as f64 * h_max)
-            })
-            .collect();
-        let pair_inflation = 2.0 * r;
-        let ring_perimeter = perimeter(object) + 2.0 * PI * rho;
-        let mut margins = Self {
+        let winding = WindingProblem {
+            object: object.clone(),
+            bounding_radius: r,
+            contact_radius: rho,
+            pairs: PairSet::Bounded {
+                reach: 2.0 * r + delta1,
+            },
+        };
+        Ok(Self {
             robots: inputs.robots,
             eps_pair,
             eps_noise,
@@ -326,48 +291,20 @@ impl Margins {
             separation: 2.0 * contact_tolerance + eps_pair,
             ramp: clearance.max(0.02),
             spacing_max: h_max + 2.0 * r + delta1,
-            ring_perimeter,
-            min_robots: usize::MAX,
-            chord_support,
-            pair_inflation,
+            winding: Some(winding),
+            smallest: OnceLock::new(),
             closure: ClosureMode::Bounded,
-        };
-        margins.min_robots = margins.smallest_team();
-        Ok(margins)
+        })
     }
 
-    fn smallest_team(&self) -> usize {
-        if self.closure == ClosureMode::FullRotation {
-            // Every chord reaches exactly `spacing_max`: the reach is linear in the team size,
-            // so the smallest team is closed-form, not bounded by the derived table's size.
-            if self.spacing_max <= 0.0 {
-                return usize::MAX;
-            }
-            let estimate = (self.ring_perimeter / self.spacing_max).ceil();
-            if !estimate.is_finite() || estimate > (MAX_ROBOTS + 1) as f64 {
-                return usize::MAX;
-            }
-            // From one below the estimate: the reach is summed, and may round either way.
-            let from = (estimate as usize).saturating_sub(1).max(MIN_TEAM);
-            return (from..=MAX_ROBOTS)
-                .find(|&m| self.longest_ring(m) >= self.ring_perimeter)
-                .unwrap_or(usize::MAX);
-        }
-        (MIN_TEAM..self.chord_support.len())
-            .find(|&m| self.longest_ring(m) >= self.ring_perimeter)
-            .unwrap_or(usize::MAX)
-    }
-
-    /// The longest ring `robots` robots can close at δ1 (m).
-    pub fn longest_ring(&self, robots: usize) -> f64 {
-        let m = robots.min(MAX_ROBOTS);
-        // Beyond the table (a larger team than derived for) each chord gets the widest support.
-        let support = self
-            .chord_support
-            .get(m)
-            .copied()
-            .unwrap_or(m as f64 * (self.spacing_max - self.pair_inflation - self.delta1));
-        support + m as f64 * (self.pair_inflation + self.delta1)
+    /// The smallest team the feasibility test admits (`None`: no team of up to
+    /// [`crate::MAX_ROBOTS`]). Worked out on the first call (tens to hundreds of
+    /// milliseconds) and kept.
+    pub fn min_robots(&self) -> Option<usize> {
+        *self.smallest.get_or_init(|| match &self.winding {
+            Some(problem) => problem.smallest_team(Resolution::for_problem(problem)),
+            None => Some(MIN_TEAM),
+        })
     }
 
     /// Writes the derived values into `config` (the thresholds that are lengths).
@@ -409,15 +346,13 @@ impl Margins {
         Ok(())
     }
 
-    /// The closed-form feasibility test for a team of `robots` at the band's δ1.
+    /// The feasibility test for a team of `robots` at the band's δ1.
     pub fn feasibility(&self, robots: usize) -> Feasibility {
-        let reach = self.longest_ring(robots);
+        let min_robots = self.min_robots();
         Feasibility {
             robots,
-            reach,
-            ring_perimeter: self.ring_perimeter,
-            min_robots: self.min_robots,
-            feasible: robots >= MIN_TEAM && reach >= self.ring_perimeter,
+            min_robots,
+            feasible: robots >= MIN_TEAM && min_robots.is_some_and(|m| robots >= m),
         }
     }
 
@@ -430,23 +365,35 @@ impl Margins {
     /// sized on the least support (G_c), which is the full-rotation G of its neighbours.
     pub fn with_closure(mut self, mode: ClosureMode) -> Self {
         self.closure = mode;
-        if mode == ClosureMode::FullRotation {
-            let h_min = -self.g_touch;
-            for (m, s) in self.chord_support.iter_mut().enumerate() {
-                *s = m as f64 * h_min;
-            }
-            self.spacing_max = h_min + self.pair_inflation + self.delta1;
-            self.min_robots = self.smallest_team();
-        }
+        self.update_pairs();
         self
     }
 
     /// With δ1 (for instance an override) in place of the derived one.
     pub fn with_delta1(mut self, delta1: f64) -> Self {
-        self.spacing_max += delta1 - self.delta1;
-        self.delta1 = delta1;
-        self.min_robots = self.smallest_team();
+        if delta1 != self.delta1 {
+            self.delta1 = delta1;
+            self.update_pairs();
+        }
         self
+    }
+
+    /// The feasibility test's pair set for the closure mode and δ1; forgets the cached verdict.
+    fn update_pairs(&mut self) {
+        let h_min = -self.g_touch;
+        if let Some(problem) = &mut self.winding {
+            let r2 = 2.0 * problem.bounding_radius;
+            problem.pairs = match self.closure {
+                ClosureMode::Bounded => PairSet::Bounded {
+                    reach: r2 + self.delta1,
+                },
+                ClosureMode::FullRotation => PairSet::FullRotation {
+                    radius: h_min + r2 + self.delta1,
+                },
+            };
+            self.spacing_max = problem.spacing_max();
+        }
+        self.smallest = OnceLock::new();
     }
 }
 
@@ -552,42 +499,64 @@ mod tests {
     }
 
     #[test]
-    fn three_discs_cannot_cage_the_square_that_four_can() {
-        let object = ConvexPolygon::rectangle(0.5, 0.5).unwrap();
-        let m = Margins::derive(&object, &RobotShape::Disc { radius: 0.08 }, &inputs(4)).unwrap();
+    fn three_discs_may_cage_the_32gon_and_the_hexagon_and_four_the_square() {
+        let disc = RobotShape::Disc { radius: 0.1 };
+        for object in [
+            ConvexPolygon::regular(32, 0.3).unwrap(),
+            ConvexPolygon::regular(6, 0.3).unwrap(),
+        ] {
+            let m = Margins::derive(&object, &disc, &inputs(3)).unwrap();
+            assert!(m.feasibility(3).feasible, "{:?}", m.feasibility(3));
+            assert_eq!(m.feasibility(3).min_robots, Some(3));
+        }
+        let square = ConvexPolygon::rectangle(0.5, 0.5).unwrap();
+        let m = Margins::derive(&square, &RobotShape::Disc { radius: 0.08 }, &inputs(4)).unwrap();
         assert!(m.feasibility(4).feasible, "{:?}", m.feasibility(4));
-        assert!(!m.feasibility(3).feasible, "{:?}", m.feasibility(3));
-        assert_eq!(m.feasibility(3).min_robots, 4);
+        assert!(!m.feasibility(2).feasible);
     }
 
     #[test]
-    fn full_rotation_gives_every_chord_the_least_width_and_needs_a_larger_team() {
+    fn full_rotation_needs_a_larger_team_named_whatever_the_team_derived_for() {
         let rod = ConvexPolygon::rectangle(1.0, 0.12).unwrap();
         let disc = RobotShape::Disc { radius: 0.08 };
         let bounded = Margins::derive(&rod, &disc, &inputs(18)).unwrap();
         let full = bounded.clone().with_closure(ClosureMode::FullRotation);
-        for m in 3..=18 {
-            let exact = m as f64 * (0.12 + 0.16 + full.delta1);
-            assert!((full.longest_ring(m) - exact).abs() < 1e-9, "m = {m}");
-            assert!(full.longest_ring(m) <= bounded.longest_ring(m));
-        }
-        assert_eq!(full.min_robots, 12);
-        // Derived for a team of 3, the smallest team is still named (the table stops at 3).
+        let min = full
+            .min_robots()
+            .expect("a ring of 64 discs closes about the rod");
+        assert!(min > 3, "{min}");
+        assert!(
+            bounded.min_robots().unwrap() < min,
+            "{:?}",
+            bounded.min_robots()
+        );
+        assert!(!full.feasibility(min - 1).feasible && full.feasibility(min).feasible);
+        assert!((full.spacing_max - (0.12 + 0.16 + full.delta1)).abs() < 1e-12);
+        // Derived for a team of 3, the smallest team is still named.
         let three = Margins::derive(&rod, &disc, &inputs(3))
             .unwrap()
             .with_closure(ClosureMode::FullRotation);
-        assert_eq!(three.min_robots, 12);
-        assert!(bounded.min_robots < full.min_robots, "{bounded:?}");
-        assert!(!full.feasibility(11).feasible && full.feasibility(12).feasible);
+        assert_eq!(three.feasibility(3).min_robots, Some(min));
         // The band and the slot ring do not change.
         assert_eq!(
             (full.delta1, full.delta2, full.slot_radius),
             (bounded.delta1, bounded.delta2, bounded.slot_radius)
         );
-        // An override of δ1 keeps the mode's spacing.
+        // A deeper δ1 never makes a smaller team enough.
         let tighter = full.clone().with_delta1(full.delta1 - 0.02);
-        assert!(tighter.min_robots >= 12);
-        assert!((tighter.longest_ring(12) - 12.0 * (0.28 + full.delta1 - 0.02)).abs() < 1e-9);
+        assert!(tighter.min_robots().is_none_or(|m| m >= min));
+    }
+
+    #[test]
+    fn when_no_team_of_sixty_four_can_the_verdict_says_none() {
+        // Discs far smaller than the band's overlap: no pair ever reads G ≤ δ1.
+        let object = ConvexPolygon::regular(8, 0.5).unwrap();
+        let m = Margins::derive(&object, &RobotShape::Disc { radius: 0.08 }, &inputs(6))
+            .unwrap()
+            .with_closure(ClosureMode::FullRotation)
+            .with_delta1(-2.0);
+        let f = m.feasibility(64);
+        assert_eq!((f.feasible, f.min_robots), (false, None), "{f:?}");
     }
 
     #[test]

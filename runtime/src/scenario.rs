@@ -786,9 +786,14 @@ impl ResolvedScenario {
         self.margins.clone().with_delta1(delta1)
     }
 
-    /// Whether `robots` living robots can cage the object at this scenario's band.
+    /// Whether `robots` living robots can cage the object at this scenario's band. Without a
+    /// δ1 override the derived margins' cached verdict serves every team size.
     pub fn feasibility(&self, robots: usize) -> Feasibility {
-        self.effective_margins().feasibility(robots)
+        if self.controller_config().delta1 == self.margins.delta1 {
+            self.margins.feasibility(robots)
+        } else {
+            self.effective_margins().feasibility(robots)
+        }
     }
 
     /// The sentence a run prints and reports when `robots` robots cannot cage the object.
@@ -797,8 +802,8 @@ impl ResolvedScenario {
         (!f.feasible).then(|| {
             format!(
                 "infeasible: {robots} robots of footprint {} cannot cage the object ({}){}: \
-                 the longest ring they can close at delta1 = {:.3} m is {:.3} m, the object's \
-                 needs {:.3} m; {}",
+                 no chain of {robots} robots about it has every neighbouring pair overlapping by \
+                 delta1 = {:.3} m (the winding test); {}",
                 self.robot_footprint.describe(),
                 self.scenario.object.shape.describe(),
                 match self.scenario.controller.closure {
@@ -806,15 +811,12 @@ impl ResolvedScenario {
                     ClosureMode::FullRotation => " against full rotation (controller.closure)",
                 },
                 self.controller_config().delta1,
-                f.reach,
-                f.ring_perimeter,
-                if f.min_robots <= caging_core::MAX_ROBOTS {
-                    format!("at least {} robots are needed", f.min_robots)
-                } else {
-                    format!(
+                match f.min_robots {
+                    Some(m) => format!("at least {m} robots are needed"),
+                    None => format!(
                         "no team of up to {} robots can (the team size limit)",
                         caging_core::MAX_ROBOTS
-                    )
+                    ),
                 },
             )
         })
