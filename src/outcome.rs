@@ -61,7 +61,7 @@ pub struct RunFacts {
     pub time_limit_s: f64,
     /// Lockstep only: wall time since simulated time last advanced (or since the start).
     pub lockstep_stalled: Option<Duration>,
-    /// Why the running agents cannot cage the object (the closed-form feasibility test), if
+    /// Why the running agents cannot cage the object (the feasibility test's winding search), if
     /// they cannot.
     pub infeasible: Option<String>,
     /// Why the team is getting nowhere ([`StuckWatch`]), if it is.
@@ -325,24 +325,45 @@ impl StuckWatch {
         Some(if claimed >= 0.5 {
             format!("stuck: for {window} {goal}, {claimed_text}: something blocks the transport")
         } else {
-            let pair = self.widest.map_or_else(
-                || "no robot tests a ring pair".to_string(),
-                |w| {
-                    let side = if w.g > self.delta1 { "above" } else { "within" };
-                    format!(
-                        "the widest pair, robot-{}/robot-{}, reads G = {:.3} m (best {:.3} m), \
-                         {side} the claim threshold delta1 = {:.3} m",
-                        w.robot, w.neighbour, w.g, self.best_gap, self.delta1
-                    )
-                },
-            );
-            let winding = self
-                .least_winding
-                .map_or_else(String::new, |(robot, margin)| {
-                    format!("; the least winding margin is robot-{robot}'s, {margin:.2} rad")
-                });
-            format!("stuck: no progress for {window}: {pair}{winding}; {goal}, {claimed_text}")
+            let ring = self.ring_text();
+            format!("stuck: no progress for {window}: {ring}; {goal}, {claimed_text}")
         })
+    }
+
+    /// The widest ring pair against δ1 and the least winding margin.
+    fn ring_text(&self) -> String {
+        let pair = self.widest.map_or_else(
+            || "no robot tests a ring pair".to_string(),
+            |w| {
+                let side = if w.g > self.delta1 { "above" } else { "within" };
+                format!(
+                    "the widest pair, robot-{}/robot-{}, reads G = {:.3} m (best {:.3} m), \
+                     {side} the claim threshold delta1 = {:.3} m",
+                    w.robot, w.neighbour, w.g, self.best_gap, self.delta1
+                )
+            },
+        );
+        let winding = self
+            .least_winding
+            .map_or_else(String::new, |(robot, margin)| {
+                format!("; the least winding margin is robot-{robot}'s, {margin:.2} rad")
+            });
+        format!("{pair}{winding}")
+    }
+
+    /// Where a team that is still progressing stands at sim time `now_s`: for a run that
+    /// reaches its time limit before the stuck window has passed, so the timeout says why.
+    pub fn standing(&self, now_s: f64) -> String {
+        let claimed = self.claimed_looks as f64 / self.looks.max(1) as f64;
+        format!(
+            "still progressing, the last progress {:.1} s ago (the stuck window is {:.1} s): the \
+             object is {:.2} m from the goal, closure claimed on {:.0}% of the time since; {}",
+            now_s - self.since_s,
+            self.window_s,
+            self.goal_m,
+            100.0 * claimed,
+            self.ring_text()
+        )
     }
 }
 
@@ -597,6 +618,36 @@ mod tests {
         assert!(
             reason.contains("the least winding margin is robot-0's, 0.00 rad"),
             "{reason}"
+        );
+    }
+
+    #[test]
+    fn a_team_still_progressing_is_told_where_it_stands_with_the_last_progress_and_the_pair() {
+        let mut watch = StuckWatch::new(0.4, 0.2, -0.06, 0.02);
+        let running = [true; 3];
+        // The gap shrinks until t = 4 s, then holds at -0.04 m: the last low by a hysteresis
+        // (2 cm) was at t = 3.6 s.
+        let mut t: f64 = 0.0;
+        while t <= 6.0 {
+            let gap = (0.16 - 0.05 * t).max(-0.04);
+            watch.note(t, 2.0, &open_ring(gap), &running, false);
+            t += 0.01;
+        }
+        assert_eq!(watch.stuck(t), None);
+        let standing = watch.standing(t);
+        assert!(
+            standing.starts_with(
+                "still progressing, the last progress 2.4 s ago (the stuck window is 12.6 s)"
+            ),
+            "{standing}"
+        );
+        assert!(
+            standing.contains("the object is 2.00 m from the goal"),
+            "{standing}"
+        );
+        assert!(
+            standing.contains("robot-0/robot-1, reads G = -0.040 m"),
+            "{standing}"
         );
     }
 

@@ -40,7 +40,8 @@ pub enum Outcome {
     Timeout,
     ClosureLost,
     Aborted,
-    /// The living robots cannot cage the object at the derived margins (closed-form test).
+    /// The living robots cannot cage the object at the derived margins (the feasibility test,
+    /// docs/architecture.md §4.9).
     Infeasible,
     /// The team stopped getting anywhere: neither its widest pair's overlap nor the object's
     /// distance to the goal improved for a derived window (`crate::outcome::StuckWatch`).

@@ -348,7 +348,16 @@ impl<'a> Live<'a> {
         let unexpected_death = self.handle_exits();
         self.tell_feasibility(&running);
         self.watch_progress(&running);
-        let outcome = decide(&self.facts(&running, unexpected_death));
+        let outcome = decide(&self.facts(&running, unexpected_death)).map(|(outcome, reason)| {
+            // A timeout says where the team stood, as `stuck` does.
+            match (outcome, self.monitor.latest_world()) {
+                (Outcome::Timeout, Some(w)) => {
+                    let standing = self.stuck.standing(w.sim_time_ns as f64 / 1e9);
+                    (outcome, format!("{reason}, {standing}"))
+                }
+                _ => (outcome, reason),
+            }
+        });
         self.print_progress(&running);
         Ok(outcome)
     }

@@ -265,7 +265,7 @@ fn caging_report_prints_the_outcome_and_summary_as_caging_run_did() {
     let rebuilt_out =
         String::from_utf8_lossy(&rebuilt.stdout).replace(rebuilt_dir.to_str().unwrap(), "DIR");
     assert!(
-        run_out.starts_with("outcome: timeout (time limit 1 s reached)\n"),
+        run_out.starts_with("outcome: timeout (time limit 1 s reached, still progressing"),
         "{run_out}"
     );
     assert_eq!(run_out, rebuilt_out);

@@ -81,8 +81,8 @@ fn three_rectangles_whose_headings_keep_one_pair_open_end_stuck_naming_the_pair(
     let out = out_dir("stuck-rectangles");
     std::fs::create_dir_all(&out).unwrap();
     // Campaign seed 2026, trial 9: three rectangular differential-drive robots, bearings mode.
-    // The feasibility test passes (it counts each rectangle's bounding radius), but the
-    // robots come to rest against the object with one pair short of overlapping enough.
+    // The feasibility test (a necessary condition) admits three, but the robots come to rest
+    // against the object with one pair short of overlapping enough.
     let dist = generate::Distribution {
         robots: 3..=64,
         time_limit_s: None,

@@ -627,6 +627,10 @@ pub struct ResolvedScenario {
     /// The band, slot radius and length thresholds derived for this scenario (before the
     /// overrides of `[controller]`).
     pub margins: Margins,
+    /// `margins` with the δ1 override of `[controller]`, if any: the feasibility test's, whose
+    /// verdict is cached on first use (a winding search, too slow to repeat per team size).
+    #[serde(skip)]
+    feasibility_margins: Margins,
 }
 
 impl ResolvedScenario {
@@ -780,20 +784,10 @@ impl ResolvedScenario {
         config
     }
 
-    /// The margins with the scenario's δ1 override, for the feasibility test.
-    pub fn effective_margins(&self) -> Margins {
-        let delta1 = self.controller_config().delta1;
-        self.margins.clone().with_delta1(delta1)
-    }
-
-    /// Whether `robots` living robots can cage the object at this scenario's band. Without a
-    /// δ1 override the derived margins' cached verdict serves every team size.
+    /// Whether `robots` living robots can cage the object at this scenario's band (one
+    /// winding search, cached, serves every team size).
     pub fn feasibility(&self, robots: usize) -> Feasibility {
-        if self.controller_config().delta1 == self.margins.delta1 {
-            self.margins.feasibility(robots)
-        } else {
-            self.effective_margins().feasibility(robots)
-        }
+        self.feasibility_margins.feasibility(robots)
     }
 
     /// The sentence a run prints and reports when `robots` robots cannot cage the object.
@@ -1073,7 +1067,7 @@ impl Scenario {
         let margins = Margins::derive(&object, &robot_shape, &margin_inputs(self, &agent_timing))
             .map_err(|e| self.margin_error(e))?
             .with_closure(c.closure);
-        let resolved = ResolvedScenario {
+        let mut resolved = ResolvedScenario {
             scenario: self.clone(),
             object_vertices: to_pairs(object.vertices()),
             robot_footprint_vertices: footprint.outline(),
@@ -1081,8 +1075,13 @@ impl Scenario {
             robot_starts,
             agent_timing,
             latency_ticks,
+            feasibility_margins: margins.clone(),
             margins,
         };
+        let delta1 = resolved.controller_config().delta1;
+        if delta1 != resolved.margins.delta1 {
+            resolved.feasibility_margins = resolved.margins.clone().with_delta1(delta1);
+        }
         // The controller's own rules (the δ band, 2·k1 + k2 ≤ max speed for Proposition 4,
         // ...) and the geometry every agent builds are checked here, with the controller's
         // code, so `caging check` and the launcher catch them before anything starts.
