@@ -65,9 +65,10 @@ impl RtConfig {
     }
 
     /// The realtime group's pipeline under SCHED_FIFO: when the agents run at
-    /// `agents_priority`, a stage they wait on runs `levels` above it (world-sim 2, vision-stub
-    /// 1), so a burst of agent cycles never holds back the ticks and frames that trigger them.
-    /// `None` (agents on the normal scheduler) leaves this loop on it too.
+    /// `agents_priority`, a stage runs `levels` from it. world-sim runs 2 above, so a burst of
+    /// agent cycles never holds back the ticks; vision-stub 1 below, so each agent woken by its
+    /// estimate answers before the rest of the frame is published. `None` (agents on the
+    /// normal scheduler) leaves this loop on it too.
     pub fn with_fifo_above(mut self, agents_priority: Option<i32>, levels: i32) -> Self {
         self.fifo_priority = agents_priority.map(|p| (p + levels).clamp(1, 99));
         self
