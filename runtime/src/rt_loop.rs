@@ -2,8 +2,10 @@
 //! wake-lateness and compute-time histograms, overrun counting and policy.
 //!
 //! The hot path (`wait_for_next_cycle` / `end_cycle`) allocates nothing, takes no lock and does
-//! no I/O: histograms are preallocated, telemetry leaves through a bounded channel with
-//! `try_send` (dropped and counted when full, never blocking).
+//! no I/O: histograms are preallocated, an overrun's record leaves through a bounded channel
+//! with `try_send` (dropped and counted when full, never blocking). A cycle within its budget
+//! sends nothing: a send wakes the telemetry thread, and with many agents on few cores those
+//! wake-ups compete with the loops themselves.
 
 use std::time::Duration;
 
@@ -65,11 +67,16 @@ impl RtConfig {
     }
 
     /// The realtime group's pipeline under SCHED_FIFO: when the agents run at
-    /// `agents_priority`, a stage runs `levels` from it. world-sim runs 2 above, so a burst of
+    /// `agents_priority`, a stage runs `levels` from it (positive above, negative below).
+    /// world-sim runs 2 above, so a burst of
     /// agent cycles never holds back the ticks; vision-stub 1 below, so each agent woken by its
     /// estimate answers before the rest of the frame is published. `None` (agents on the
     /// normal scheduler) leaves this loop on it too.
-    pub fn with_fifo_above(mut self, agents_priority: Option<i32>, levels: i32) -> Self {
+    pub fn with_fifo_relative_to_agents(
+        mut self,
+        agents_priority: Option<i32>,
+        levels: i32,
+    ) -> Self {
         self.fifo_priority = agents_priority.map(|p| (p + levels).clamp(1, 99));
         self
     }
@@ -123,7 +130,7 @@ impl Clock for MonotonicClock {
     }
 }
 
-/// One cycle's timing, sent to the telemetry thread.
+/// An overrun cycle's timing, sent to the telemetry thread.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct CycleRecord {
     pub cycle: u64,
@@ -342,7 +349,7 @@ impl<C: Clock> RtLoop<C> {
             self.next_deadline_ns += behind * period;
         }
 
-        if let Some(sender) = &self.telemetry {
+        if let (true, Some(sender)) = (overrun, &self.telemetry) {
             let record = CycleRecord {
                 cycle: self.cycle,
                 wake_late_ns: self.wake_late_ns,
@@ -519,14 +526,37 @@ mod tests {
     }
 
     #[test]
-    fn the_stages_agents_wait_on_run_above_them_only_when_the_agents_run_fifo() {
+    fn the_stages_run_relative_to_the_agents_only_when_the_agents_run_fifo() {
         let base = RtConfig::new(ms(1), Duration::from_micros(500));
-        assert_eq!(base.clone().with_fifo_above(None, 2).fifo_priority, None);
         assert_eq!(
-            base.clone().with_fifo_above(Some(20), 2).fifo_priority,
+            base.clone()
+                .with_fifo_relative_to_agents(None, 2)
+                .fifo_priority,
+            None
+        );
+        assert_eq!(
+            base.clone()
+                .with_fifo_relative_to_agents(Some(20), 2)
+                .fifo_priority,
             Some(22)
         );
-        assert_eq!(base.with_fifo_above(Some(98), 2).fifo_priority, Some(99));
+        assert_eq!(
+            base.clone()
+                .with_fifo_relative_to_agents(Some(98), 2)
+                .fifo_priority,
+            Some(99)
+        );
+        assert_eq!(
+            base.clone()
+                .with_fifo_relative_to_agents(Some(20), -1)
+                .fifo_priority,
+            Some(19)
+        );
+        assert_eq!(
+            base.with_fifo_relative_to_agents(Some(1), -1).fifo_priority,
+            Some(1),
+            "never below SCHED_FIFO's lowest priority"
+        );
     }
 
     #[test]
@@ -669,14 +699,37 @@ mod tests {
             lateness: Cell::new(0),
         };
         let (tx, rx) = crossbeam_channel::bounded(4);
-        let mut rt = RtLoop::with_clock(RtConfig::new(ms(1), ms(1)), &clock)
+        let mut rt = RtLoop::with_clock(RtConfig::new(ms(1), Duration::from_micros(200)), &clock)
             .unwrap()
             .with_telemetry(tx);
         for _ in 0..10 {
             rt.wait_for_next_cycle();
+            clock.now.set(clock.now.get() + 300_000); // over the 200 µs budget
             rt.end_cycle();
         }
         assert_eq!(rx.len(), 4);
         assert_eq!(rt.telemetry_dropped(), 6);
+    }
+
+    #[test]
+    fn a_cycle_within_its_budget_sends_the_telemetry_thread_nothing() {
+        let clock = MockClock {
+            now: Cell::new(0),
+            lateness: Cell::new(0),
+        };
+        let (tx, rx) = crossbeam_channel::bounded(16);
+        let mut rt = RtLoop::with_clock(RtConfig::new(ms(1), Duration::from_micros(200)), &clock)
+            .unwrap()
+            .with_telemetry(tx);
+        for compute_ns in [100_000, 150_000, 300_000, 50_000] {
+            rt.wait_for_next_cycle();
+            clock.now.set(clock.now.get() + compute_ns);
+            rt.end_cycle();
+        }
+        let sent: Vec<CycleRecord> = rx.try_iter().collect();
+        assert_eq!(sent.len(), 1, "only the overrun: {sent:?}");
+        assert!(sent[0].overrun);
+        assert_eq!((sent[0].cycle, sent[0].compute_ns), (2, 300_000));
+        assert_eq!(rt.stats().cycles, 4, "every cycle is still counted");
     }
 }

@@ -271,7 +271,7 @@ pub fn run(
     // (estimate → control is then a wake-up and one compute; the frame's later estimates wait
     // for the agents ahead, which the truth → control budget has room for). Vision-stub still
     // runs above every process on the normal scheduler.
-    let rt = rt.with_fifo_above(scenario.scenario.agents.fifo_priority, -1);
+    let rt = rt.with_fifo_relative_to_agents(scenario.scenario.agents.fifo_priority, -1);
     let config = LoopConfig {
         name: NODE_NAME.to_string(),
         rt,

@@ -334,7 +334,7 @@ pub fn run(
     let config = LoopConfig {
         name: NODE_NAME.to_string(),
         rt: RtConfig::new(period, period / 2)
-            .with_fifo_above(resolved.scenario.agents.fifo_priority, 2),
+            .with_fifo_relative_to_agents(resolved.scenario.agents.fifo_priority, 2),
         max_cycles: options
             .duration_s
             .map(|s| (s * rate_hz).round().max(0.0) as u64),

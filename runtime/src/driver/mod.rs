@@ -11,7 +11,7 @@ mod realtime;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crossbeam_channel::{Receiver, Sender};
+use crossbeam_channel::{Receiver, RecvTimeoutError, Sender};
 
 use crate::lockstep::{Follower, LeadError, Leader, PollError, WaitError, Wake};
 use crate::ports::PublishError;
@@ -181,23 +181,28 @@ fn log_overruns(name: &str, budget: Duration, records: Receiver<CycleRecord>) ->
         *pending = 0;
         *worst_ns = 0;
     };
-    // Ends when the loop drops its sender.
-    for record in records.iter() {
-        if record.overrun {
-            overruns += 1;
-            if overruns <= OVERRUNS_LOGGED_EACH {
-                tracing::warn!(
-                    node = name,
-                    cycle = record.cycle,
-                    compute_us = record.compute_ns as f64 / 1e3,
-                    wake_late_us = record.wake_late_ns as f64 / 1e3,
-                    overruns,
-                    "loop overrun"
-                );
-            } else {
-                pending += 1;
-                worst_ns = worst_ns.max(record.compute_ns.max(record.wake_late_ns));
+    // Only overruns arrive; waiting at most a second keeps the pending line at most a second
+    // late after they stop. Ends when the loop drops its sender.
+    loop {
+        match records.recv_timeout(Duration::from_secs(1)) {
+            Ok(record) => {
+                overruns += 1;
+                if overruns <= OVERRUNS_LOGGED_EACH {
+                    tracing::warn!(
+                        node = name,
+                        cycle = record.cycle,
+                        compute_us = record.compute_ns as f64 / 1e3,
+                        wake_late_us = record.wake_late_ns as f64 / 1e3,
+                        overruns,
+                        "loop overrun"
+                    );
+                } else {
+                    pending += 1;
+                    worst_ns = worst_ns.max(record.compute_ns.max(record.wake_late_ns));
+                }
             }
+            Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Disconnected) => break,
         }
         if pending > 0 && last_log.elapsed() >= Duration::from_secs(1) {
             flush(&mut pending, &mut worst_ns);
