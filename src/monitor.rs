@@ -29,9 +29,11 @@ use crate::report::{
 /// (100 Hz at the default 1 kHz world).
 pub const TRACE_HZ: f64 = 100.0;
 
-/// Penetration the physics engine allows at a contact (world-sim measured < 1 mm when robots
-/// squeeze the object). The truth monitor counts a robot touching the object as contact, not
-/// as the object sitting inside that robot's C-obstacle.
+/// Erosion of every footprint for the truth monitor: a robot touching the object within the
+/// physics engine's usual penetration (world-sim measured < 1 mm) counts as contact, not as the
+/// object sitting inside that robot's C-obstacle. A robot pressed in deeper (heavy robots
+/// squeezing a light object while they push it: 5 mm seen in campaign trials) is eroded by its
+/// own penetration as well, see [`in_contact`].
 const CONTACT_TOLERANCE_M: f64 = 0.003;
 
 /// Orientation slices of the SE(2) truth check (2° each); its margin ε = 2ρ·sin(w/4) is in
@@ -100,6 +102,59 @@ fn footprints(world: &WorldState, outline: &[DVec2]) -> Vec<Vec<DVec2>> {
                 .collect()
         })
         .collect()
+}
+
+/// How deep two convex polygons overlap: the least distance one must move along an edge
+/// normal of either to separate them (the separating axis theorem), 0 when they do not.
+fn penetration_depth(a: &[DVec2], b: &[DVec2]) -> f64 {
+    let support = |poly: &[DVec2], dir: DVec2| {
+        poly.iter()
+            .map(|v| v.dot(dir))
+            .fold(f64::NEG_INFINITY, f64::max)
+    };
+    let mut depth = f64::INFINITY;
+    for poly in [a, b] {
+        for k in 0..poly.len() {
+            let edge = poly[(k + 1) % poly.len()] - poly[k];
+            let normal = edge.perp().normalize_or_zero();
+            if normal == DVec2::ZERO {
+                continue;
+            }
+            // Overlap of the two shadows on this axis (either orientation of the normal).
+            let overlap = support(a, normal) + support(b, -normal);
+            let overlap = overlap.min(support(a, -normal) + support(b, normal));
+            depth = depth.min(overlap);
+            if depth <= 0.0 {
+                return 0.0;
+            }
+        }
+    }
+    if depth.is_finite() { depth } else { 0.0 }
+}
+
+/// The bodies as the truth checks take them: a body pressed into the object deeper than the
+/// contact tolerance is eroded by that depth too, so the object touches it instead of lying
+/// inside its C-obstacle. Eroding only shrinks C-obstacles, so a "caged" verdict stays one the
+/// full-size bodies would give at the nearest touching configuration (never optimistic).
+fn in_contact(mut bodies: Vec<Vec<DVec2>>, object: &ConvexPolygon, pose: Pose) -> Vec<Vec<DVec2>> {
+    let object_world = object.transformed(pose.position, pose.theta);
+    let reach = object.circumradius();
+    for body in &mut bodies {
+        let centre = body.iter().copied().sum::<DVec2>() / body.len().max(1) as f64;
+        let radius = body
+            .iter()
+            .map(|v| (*v - centre).length())
+            .fold(0.0, f64::max);
+        if (centre - pose.position).length() > reach + radius {
+            continue; // the bounding circles are apart
+        }
+        let depth = penetration_depth(body, &object_world);
+        if depth > 0.0 {
+            // A hair more than the depth, so the two only touch.
+            *body = eroded(body, depth * 1.01 + 1e-6);
+        }
+    }
+    bodies
 }
 
 pub struct Monitor {
@@ -468,7 +523,7 @@ impl Monitor {
         let n = self.n;
         let t = w.sim_time_ns as f64 / 1e9;
         let pose = Pose::new(w.object_pose.position(), w.object_pose.theta);
-        let bodies = footprints(w, &self.outline);
+        let bodies = in_contact(footprints(w, &self.outline), &self.object, pose);
         let caged = caging_core::truth::object_caged_footprints(&self.object, pose, &bodies);
         let se2_due = self.closure.monitored_ticks.is_multiple_of(self.se2_every);
         let live: Vec<usize> = (0..n)

@@ -518,3 +518,68 @@ fn every_tick_the_object_turns_faster_than_the_bound_is_an_assumption_breach() {
     assert_eq!(b.first_times_s, [0.003, 0.007]);
     assert_eq!(b.max_abs_omega_rps, 2.0 * bound);
 }
+
+/// Moves robot `i` `by` metres towards the object's reference point (into it, when touching).
+fn press_in(w: &mut WorldState, i: usize, by: f64) {
+    let p = w.robots[i].pose.position();
+    let inward = -p.normalize();
+    w.robots[i].pose = Pose2::new(
+        p.x + inward.x * by,
+        p.y + inward.y * by,
+        w.robots[i].pose.theta,
+    );
+}
+
+#[test]
+fn separated_polygons_have_no_penetration_and_overlapping_squares_the_overlap() {
+    let square = |x: f64| {
+        vec![
+            DVec2::new(x, 0.0),
+            DVec2::new(x + 1.0, 0.0),
+            DVec2::new(x + 1.0, 1.0),
+            DVec2::new(x, 1.0),
+        ]
+    };
+    assert_eq!(penetration_depth(&square(0.0), &square(1.5)), 0.0);
+    assert!((penetration_depth(&square(0.0), &square(0.9)) - 0.1).abs() < 1e-12);
+    assert!((penetration_depth(&square(0.0), &square(-0.75)) - 0.25).abs() < 1e-12);
+}
+
+#[test]
+fn a_team_pressed_into_its_object_deeper_than_the_contact_tolerance_still_cages_it() {
+    let resolved = scenario(3);
+    let monitor = Monitor::new(&resolved, &[], RunMode::Lockstep);
+    let mut w = world(&resolved, 0, true);
+    // Heavy robots pushing a light object press in a few millimetres (5 mm in a campaign
+    // trial), twice the contact tolerance here.
+    press_in(&mut w, 0, 2.0 * CONTACT_TOLERANCE_M);
+    let pose = Pose::new(w.object_pose.position(), w.object_pose.theta);
+    let bodies = footprints(&w, &monitor.outline);
+    assert!(
+        !caging_core::truth::object_caged_footprints(&monitor.object, pose, &bodies),
+        "without the depth the object lies inside robot 0's C-obstacle and reads uncaged"
+    );
+    let bodies = in_contact(bodies, &monitor.object, pose);
+    assert!(caging_core::truth::object_caged_footprints(
+        &monitor.object,
+        pose,
+        &bodies
+    ));
+}
+
+#[test]
+fn a_pressed_robot_does_not_close_a_gap_elsewhere() {
+    let resolved = scenario(3);
+    let monitor = Monitor::new(&resolved, &[], RunMode::Lockstep);
+    // Robot 0 stands 1 m back: the object escapes past it however hard 1 and 2 press.
+    let mut w = world(&resolved, 0, false);
+    press_in(&mut w, 1, 2.0 * CONTACT_TOLERANCE_M);
+    press_in(&mut w, 2, 3.0 * CONTACT_TOLERANCE_M);
+    let pose = Pose::new(w.object_pose.position(), w.object_pose.theta);
+    let bodies = in_contact(footprints(&w, &monitor.outline), &monitor.object, pose);
+    assert!(!caging_core::truth::object_caged_footprints(
+        &monitor.object,
+        pose,
+        &bodies
+    ));
+}
