@@ -26,7 +26,7 @@
 //! if every pair of robots consecutive about the object is closer than the object's least
 //! width, their C-obstacles overlap at every orientation, a loop through the overlaps lies in
 //! the obstacles at every orientation, and an object the loop winds around at its true pose
-//! can never cross it. It costs O(n·l²) (l footprint vertices) and no union.
+//! can never cross it. It costs O(n·l) (l footprint vertices, GJK per pair) and no union.
 
 use crate::c_space::{c_obstacle, footprint};
 use crate::constraint::{Pose, RobotShape};
@@ -36,6 +36,9 @@ use geo::{
     BoundingRect, Contains, Coord, Intersects, LineString, Point, Polygon, Rect, unary_union,
 };
 use glam::DVec2;
+use parry2d_f64::math::Pose as PPose;
+use parry2d_f64::query::{self, ClosestPoints};
+use parry2d_f64::shape::ConvexPolygon as PConvex;
 use std::f64::consts::TAU;
 
 /// The monitor's default orientation resolution: 180 slices of 2°.
@@ -246,9 +249,35 @@ fn crossing(a: (DVec2, DVec2), b: (DVec2, DVec2)) -> Option<DVec2> {
     ((0.0..=1.0).contains(&t) && (0.0..=1.0).contains(&u)).then_some(a.0 + r * t)
 }
 
+/// A footprint as parry's convex polygon, for GJK; None when parry cannot take it (fewer than
+/// three vertices, or a repeated one).
+fn gjk_shape(footprint: &[DVec2]) -> Option<PConvex> {
+    PConvex::from_convex_polyline_unmodified(footprint.to_vec())
+}
+
 /// A closest pair of points (a in `p`, b in `q`) of two convex footprints; one common point
-/// twice when they meet.
-fn closest_points(p: &[DVec2], q: &[DVec2]) -> (DVec2, DVec2) {
+/// twice when they meet. Apart (the usual case), GJK on their parry shapes: linear in the
+/// vertices, where the exhaustive search is quadratic (at 48-gon discs and n = 32 it was most
+/// of the launcher's CPU). GJK's points are convex combinations of vertices, so they lie in
+/// the footprints, which is all the tube's proof asks of them. Meeting (or without shapes),
+/// the exhaustive search finds the common point.
+fn closest_points(
+    p: &[DVec2],
+    p_shape: Option<&PConvex>,
+    q: &[DVec2],
+    q_shape: Option<&PConvex>,
+) -> (DVec2, DVec2) {
+    if let (Some(ps), Some(qs)) = (p_shape, q_shape)
+        && let Ok(ClosestPoints::WithinMargin(a, b)) =
+            query::closest_points(&PPose::IDENTITY, ps, &PPose::IDENTITY, qs, f64::MAX)
+    {
+        return (a, b);
+    }
+    closest_points_exhaustive(p, q)
+}
+
+/// [`closest_points`] by testing every vertex against every edge: exact, quadratic.
+fn closest_points_exhaustive(p: &[DVec2], q: &[DVec2]) -> (DVec2, DVec2) {
     let common = p
         .iter()
         .copied()
@@ -330,10 +359,16 @@ pub fn caged_under_any_rotation(
     order.sort_by(|&i, &k| bearing(centres[i]).total_cmp(&bearing(centres[k])));
     let rot = DVec2::from_angle(object_pose.theta);
     let centroid = rot.rotate(body.object_centroid());
+    let shapes: Vec<Option<PConvex>> = footprints.iter().map(|f| gjk_shape(f)).collect();
     let mut chain = Vec::with_capacity(2 * n);
     for (idx, &i) in order.iter().enumerate() {
         let k = order[(idx + 1) % n];
-        let (a, b) = closest_points(&footprints[i], &footprints[k]);
+        let (a, b) = closest_points(
+            &footprints[i],
+            shapes[i].as_ref(),
+            &footprints[k],
+            shapes[k].as_ref(),
+        );
         let d = a - b;
         // Strictly inside the disc of radius min h_D: interior of D at every orientation.
         let overlaps_at_every_orientation = d.length() < h_min * (1.0 - 1e-9);
@@ -627,6 +662,11 @@ mod tests {
         ));
     }
 
+    /// [`closest_points`] as the tube calls it, with the footprints' GJK shapes.
+    fn pair(p: &[DVec2], q: &[DVec2]) -> (DVec2, DVec2) {
+        closest_points(p, gjk_shape(p).as_ref(), q, gjk_shape(q).as_ref())
+    }
+
     #[test]
     fn closest_points_of_two_squares_and_of_overlapping_ones() {
         let square = |c: DVec2| -> Vec<DVec2> {
@@ -635,14 +675,45 @@ mod tests {
                 .map(|&(x, y)| c + DVec2::new(x, y))
                 .collect()
         };
-        let (a, b) = closest_points(&square(DVec2::ZERO), &square(DVec2::new(2.0, 0.2)));
+        let (a, b) = pair(&square(DVec2::ZERO), &square(DVec2::new(2.0, 0.2)));
         assert!(((a - b).length() - 1.0).abs() < 1e-12, "{a} {b}");
-        let (a, b) = closest_points(&square(DVec2::ZERO), &square(DVec2::new(0.7, 0.7)));
+        let (a, b) = pair(&square(DVec2::ZERO), &square(DVec2::new(0.7, 0.7)));
         assert_eq!(a, b);
         assert!(in_convex(a, &square(DVec2::ZERO)) && in_convex(a, &square(DVec2::new(0.7, 0.7))));
-        // A point footprint against a square.
-        let (a, b) = closest_points(&[DVec2::new(0.0, 2.0)], &square(DVec2::ZERO));
+        // A point footprint against a square: no GJK shape, the exhaustive search.
+        let (a, b) = pair(&[DVec2::new(0.0, 2.0)], &square(DVec2::ZERO));
         assert!((a - b - DVec2::new(0.0, 1.5)).length() < 1e-12);
+    }
+
+    proptest::proptest! {
+        /// GJK's pair of two apart footprints (48-gon discs, rectangles at any heading) is as
+        /// close as the exhaustive search's, and each point lies in its footprint.
+        #[test]
+        fn gjk_closest_points_agree_with_the_exhaustive_search(
+            (x, y) in (-0.5f64..0.5, -0.5f64..0.5),
+            (r1, r2) in (0.02f64..0.3, 0.02f64..0.3),
+            (theta1, theta2) in (-3.2f64..3.2, -3.2f64..3.2),
+            rect in proptest::bool::ANY,
+        ) {
+            let shape = |r: f64| if rect {
+                RobotShape::Polygon(ConvexPolygon::rectangle(2.0 * r, r).unwrap())
+            } else {
+                RobotShape::Disc { radius: r }
+            };
+            let p = footprint(&shape(r1), Pose::new(DVec2::ZERO, theta1));
+            let q = footprint(&shape(r2), Pose::new(DVec2::new(x, y), theta2));
+            let (a, b) = pair(&p, &q);
+            let (ea, eb) = closest_points_exhaustive(&p, &q);
+            proptest::prop_assert!(
+                ((a - b).length() - (ea - eb).length()).abs() < 1e-9,
+                "GJK {} against exhaustive {}", (a - b).length(), (ea - eb).length()
+            );
+            // In the footprint up to rounding: at most 1e-12 outside any edge.
+            let inside = |v: DVec2, poly: &[DVec2]| segments(poly).all(|(s, t)| {
+                (t - s).normalize().perp_dot(v - s) >= -1e-12
+            });
+            proptest::prop_assert!(inside(a, &p) && inside(b, &q), "{a} {b}");
+        }
     }
 
     #[test]

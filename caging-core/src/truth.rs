@@ -10,19 +10,15 @@
 //! closed). The union is built with geo's cascaded `unary_union`; the object is caged iff its reference
 //! point is strictly inside the outer ring of a union component and in no obstacle's interior,
 //! i.e. in a bounded component (a hole) of the free space. Obstacles that only touch are
-//! merged by the closed-set union (a measure-zero difference, documented). For 16 robots or
-//! more, the SE(2) tube certificate ([`crate::se2::caged_under_any_rotation`]) is tried before
-//! the union: it implies a cage at every orientation, so at this one, and costs no boolean
-//! operation.
+//! merged by the closed-set union (a measure-zero difference, documented). The SE(2) tube
+//! certificate ([`crate::se2::caged_under_any_rotation`]) is tried before the union: it implies
+//! a cage at every orientation, so at this one, and costs no boolean operation.
 
 pub use crate::c_space::{c_obstacle, footprint, minkowski_sum};
 use crate::constraint::{Pose, RobotShape};
 use crate::polygon::ConvexPolygon;
 use geo::{Contains, Point, Polygon, unary_union};
 use glam::DVec2;
-
-/// Teams from this size on try the tube certificate before the union.
-const TUBE_FIRST_FROM_ROBOTS: usize = 16;
 
 /// Whether the object at `object_pose` is caged (translations at its true orientation) by the
 /// robots given as world-frame footprints.
@@ -34,6 +30,15 @@ pub fn object_caged_footprints(
     if footprints.len() < 2 {
         return false;
     }
+    // The tube certificate implies the union's answer: a loop inside one chain of overlapping
+    // obstacles winds around q, so q is in a hole of that chain's union component (the tube
+    // also checks that q is in no obstacle). It only ever says "caged", so the union decides
+    // every other case and the verdict is the union's. It costs linearly in the robots (GJK
+    // per pair) and no boolean operation, and gives up at the first pair too far apart:
+    // benches/se2.rs puts a caged ring's tube at a fifth of its union at n = 8.
+    if crate::se2::caged_under_any_rotation(object, object_pose, footprints) {
+        return true;
+    }
     let obstacles: Vec<Polygon<f64>> = footprints
         .iter()
         .map(|f| c_obstacle(object, object_pose.theta, f))
@@ -41,17 +46,6 @@ pub fn object_caged_footprints(
     let q = Point::new(object_pose.position.x, object_pose.position.y);
     if obstacles.iter().any(|c| c.contains(&q)) {
         return false;
-    }
-    // The tube certificate implies the union's answer: a loop inside one chain of overlapping
-    // obstacles winds around q, so q is in a hole of that chain's union component. It only
-    // ever says "caged", so the union decides every other case and the verdict is the
-    // union's. It costs linearly in the robots and no boolean operation; the union grows
-    // faster, and from about 16 robots on the tube is the cheaper (benches/se2.rs: 8× at
-    // n = 32, no gain at n = 8).
-    if footprints.len() >= TUBE_FIRST_FROM_ROBOTS
-        && crate::se2::caged_under_any_rotation(object, object_pose, footprints)
-    {
-        return true;
     }
     // One cascaded union of all obstacles, not n − 1 pairwise unions of a growing polygon.
     let union = unary_union(&obstacles);
@@ -100,7 +94,7 @@ mod tests {
     fn a_large_ring_is_caged_through_the_tube_and_a_ring_with_a_gap_through_the_union() {
         let object = ConvexPolygon::regular(6, 0.3).unwrap();
         let disc = RobotShape::Disc { radius: 0.05 };
-        let n = TUBE_FIRST_FROM_ROBOTS + 4;
+        let n = 20;
         // `missing` discs sent far off leave a gap wider than the hexagon's circumdiameter.
         let discs_at = |missing: usize| -> Vec<Vec<DVec2>> {
             (0..n)
