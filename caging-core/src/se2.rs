@@ -257,8 +257,8 @@ fn gjk_shape(footprint: &[DVec2]) -> Option<PConvex> {
 
 /// A closest pair of points (a in `p`, b in `q`) of two convex footprints; one common point
 /// twice when they meet. Apart (the usual case), GJK on their parry shapes: linear in the
-/// vertices, where the exhaustive search is quadratic (at 48-gon discs and n = 32 it was most
-/// of the launcher's CPU). GJK's points are convex combinations of vertices, so they lie in
+/// vertices, where the exhaustive search is quadratic (at 48-gon discs and n = 32 it was the
+/// launcher's largest cost, 23 % of its CPU). GJK's points are convex combinations of vertices, so they lie in
 /// the footprints, which is all the tube's proof asks of them. Meeting (or without shapes),
 /// the exhaustive search finds the common point.
 fn closest_points(
