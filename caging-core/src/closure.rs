@@ -10,6 +10,20 @@
 //! C-obstacle, the free component containing q̂ is bounded: the object is caged at that
 //! orientation. Both robots of a pair compute the same witness (it is a function of the ordered
 //! pair), so the local tests compose into the global chain.
+//!
+//! The margin, against estimation error. Each segment of the chain is one robot's (its two
+//! steps w_{l,i} → s_i → w_{i,r}), and for a closed chain whose steps stay inside (−π, π) the
+//! signed steps add up to 2π times its winding number. So the true chain winds if every
+//! robot's two true steps add up to more than 0, whatever the sign of each: with
+//! `angle_margin` at least the error of one step, a robot whose estimated steps add up to
+//! more than 2·angle_margin and each stay below π − angle_margin has that. The test asks this
+//! of the pair of steps, not a margin of each step, so a robot standing angularly near one of
+//! its witnesses (one short step, as in big teams, where the mean step is π/n) still claims.
+//! The argument is about the true chain, so it also holds when the two robots of a pair see
+//! different poses of each other (pose perception) and compute slightly different witnesses.
+//! It would admit a backward step too; the test still asks for forward ones, which keep every
+//! link of the estimated chain going forward in angle, as the feasibility proof
+//! ([`crate::feasibility`]) needs.
 
 use crate::constraint::{ActiveConstraint, CageGeometry, ObjectEstimate, Pose};
 use glam::DVec2;
@@ -30,7 +44,8 @@ pub struct ClosureInput<'a> {
     pub right: Pose,
     /// Both G must be ≤ this (δ1, or δ1 + hysteresis to stay closed). Must be < 0.
     pub overlap_threshold: f64,
-    /// Each angular step must lie in (angle_margin, π − angle_margin).
+    /// Both angular steps must be forward and below π − angle_margin, and add up to more
+    /// than 2·angle_margin.
     pub angle_margin: f64,
     /// Penetration of the robot into the estimated object that still counts as contact.
     pub contact_tolerance: f64,
@@ -46,7 +61,8 @@ pub struct ClosureReport {
     pub margin_left: f64,
     /// −G_right.
     pub margin_right: f64,
-    /// min over the two steps σ of min(σ, π − σ) (radians); > angle_margin required.
+    /// For forward steps σ1, σ2 > 0 the least of (σ1 + σ2)/2, π − σ1 and π − σ2, else the
+    /// backward step (radians); > angle_margin required.
     pub winding_margin: f64,
     /// Robot-object clearance at the estimated pose (≥ −contact_tolerance required).
     pub object_clearance: f64,
@@ -63,7 +79,7 @@ pub struct ClosureReport {
     pub chain_point: DVec2,
 }
 
-fn step(from: DVec2, to: DVec2) -> f64 {
+fn angular_step(from: DVec2, to: DVec2) -> f64 {
     // Signed angle from `from` to `to`, in (−π, π].
     from.perp_dot(to).atan2(from.dot(to))
 }
@@ -86,8 +102,13 @@ pub fn closure_test(input: &ClosureInput) -> ClosureReport {
     let winding_margin = if a.length() < 1e-12 || s.length() < 1e-12 || b.length() < 1e-12 {
         -PI
     } else {
-        let (s1, s2) = (step(a, s), step(s, b));
-        s1.min(s2).min(PI - s1).min(PI - s2)
+        let (s1, s2) = (angular_step(a, s), angular_step(s, b));
+        if s1 <= 0.0 || s2 <= 0.0 {
+            // Forward steps only: see the module comment.
+            s1.min(s2)
+        } else {
+            (0.5 * (s1 + s2)).min(PI - s1).min(PI - s2)
+        }
     };
     let object_clearance = geo.object_clearance(input.own, obj);
     let closed = left.constraint.value <= input.overlap_threshold

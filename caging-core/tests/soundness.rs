@@ -434,3 +434,93 @@ fn full_rotation_claims_about_a_thin_rod_are_caged_in_se2() {
         "no full claim"
     );
 }
+
+/// The winding condition bounds the sum of a robot's two steps by 2·angle_margin, not each
+/// step by angle_margin (caging-core/src/closure.rs): with angle_margin at least the error of
+/// one step, the true steps still add up to more than zero. Claims made from perturbed poses
+/// (every robot seen up to 3 mm off, angle_margin 0.05 rad, about four times the largest step
+/// error at these distances) where some robot has a step shorter than angle_margin must leave
+/// the true object caged.
+#[test]
+fn claims_from_noisy_poses_with_a_short_step_are_never_escapable() {
+    let mut rng = Rng::new(2028);
+    let (h, delta1, error, angle_margin) = (0.02, -0.04, 0.003, 0.05);
+    let step = |from: DVec2, to: DVec2| from.perp_dot(to).atan2(from.dot(to));
+    let (mut claimed, mut short) = (0, 0);
+    for trial in 0..2500 {
+        let object = random_polygon(&mut rng, 0.5);
+        let pose = Pose::new(DVec2::ZERO, rng.uniform(-3.0, 3.0));
+        let shape = RobotShape::Disc {
+            radius: rng.uniform(0.05, 0.15),
+        };
+        let n = rng.range(5, 12);
+        let rho = object.circumradius();
+        let robots: Vec<Pose> = (0..n)
+            .map(|k| {
+                let a = std::f64::consts::TAU * (k as f64 + rng.uniform(-0.45, 0.45)) / n as f64;
+                Pose::new(DVec2::from_angle(a) * rho * rng.uniform(0.9, 1.6), 0.0)
+            })
+            .collect();
+        let seen: Vec<Pose> = robots
+            .iter()
+            .map(|r| {
+                let off = DVec2::from_angle(rng.uniform(0.0, 6.3)) * rng.uniform(0.0, error);
+                Pose::new(r.position + off, r.theta)
+            })
+            .collect();
+        let truth = Config {
+            object,
+            pose,
+            shape,
+            robots,
+        };
+        if truth.object_overlaps_a_robot() {
+            continue;
+        }
+        let est = ObjectEstimate {
+            position: pose.position,
+            theta: pose.theta,
+            delta: 0.0,
+        };
+        let geo = CageGeometry::new(&truth.object, truth.shape.clone()).unwrap();
+        let mut ring = Ring::new();
+        let pos: Vec<DVec2> = seen.iter().map(|r| r.position).collect();
+        ring.update(est.position, &pos, &vec![true; n]);
+        let reports: Vec<ClosureReport> = (0..n)
+            .map(|i| {
+                let (l, r) = ring.neighbours(i).unwrap();
+                closure_test(&ClosureInput {
+                    geometry: &geo,
+                    object: est,
+                    own: seen[i],
+                    left: seen[l],
+                    right: seen[r],
+                    overlap_threshold: delta1,
+                    angle_margin,
+                    contact_tolerance: 0.0,
+                })
+            })
+            .collect();
+        if !reports.iter().all(|r| r.closed) {
+            continue;
+        }
+        claimed += 1;
+        let escapes = flood_escapes(&truth.object, pose, &truth.robots, &truth.shape, h, true);
+        assert!(
+            !escapes,
+            "trial {trial}: closure claimed from poses {seen:?} but the object escapes from {:?}",
+            truth.robots
+        );
+        if reports.iter().any(|r| {
+            let (a, s, b) = (r.witness_left, r.chain_point, r.witness_right);
+            step(a, s).min(step(s, b)) < angle_margin
+        }) {
+            short += 1;
+        }
+    }
+    println!("{claimed} claims, {short} with a step shorter than angle_margin, 0 escapes");
+    assert!(
+        short >= 10,
+        "only {short} of {claimed} claims had a short step: the test exercises nothing"
+    );
+}
