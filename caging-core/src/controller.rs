@@ -6,7 +6,9 @@
 
 use crate::MAX_ROBOTS;
 use crate::closure::{ClosureInput, ClosureReport, closure_test};
-use crate::constraint::{CageGeometry, ObjectEstimate, Pose, RobotShape, ShapeError};
+use crate::constraint::{
+    ActiveConstraint, CageGeometry, ObjectEstimate, Pose, RobotShape, ShapeError,
+};
 use crate::polygon::ConvexPolygon;
 use crate::ring::Ring;
 use glam::DVec2;
@@ -415,6 +417,8 @@ pub struct ControlInput {
     /// cover: a teammate not seen for a while is predicted where it was last seen, with an
     /// uncertainty growing at the speed limit. A pair's overlap threshold drops by it.
     pub pose_uncertainty: [f64; MAX_ROBOTS],
+    /// Which teammates' latest status claims closure (the own entry is ignored).
+    pub claims: [bool; MAX_ROBOTS],
 }
 
 impl Default for ControlInput {
@@ -430,6 +434,7 @@ impl Default for ControlInput {
             object_at_goal: false,
             lost: [false; MAX_ROBOTS],
             pose_uncertainty: [0.0; MAX_ROBOTS],
+            claims: [false; MAX_ROBOTS],
         }
     }
 }
@@ -534,6 +539,16 @@ fn band(g: f64, prev: i8, c: &ControllerConfig) -> i8 {
     } else {
         0
     }
+}
+
+/// The two signed winding steps w_l → s → w_r of a closure test about `q` (rad).
+fn winding_steps(q: DVec2, report: &ClosureReport) -> (f64, f64) {
+    let (a, s, b) = (
+        report.witness_left - q,
+        report.chain_point - q,
+        report.witness_right - q,
+    );
+    (a.perp_dot(s).atan2(a.dot(s)), s.perp_dot(b).atan2(s.dot(b)))
 }
 
 fn saturate(v: DVec2, max: f64) -> DVec2 {
@@ -835,12 +850,24 @@ impl Controller {
             // robot whose overlaps hold but that sits angularly on top of a neighbour's
             // witness (a = b = 0) does not stall.
             Mode::Enclose if !winding_ok => {
-                u_close + self.spread_velocity(q, input.own.position, &report) * c.k1
+                u_close
+                    + self.spread_velocity(q, input.own.position, &report) * c.k1
+                    + self.pull_in_velocity(q, (left, input.own, right), slot, &report)
             }
             Mode::Enclose => u_close,
             // eq. 4; the goal term pauses while the team has not confirmed closure.
             Mode::MaintainClosure if input.team_closed => u_close + self.goal_term(q) * c.k2,
-            Mode::MaintainClosure => u_close,
+            // Waiting for the team: make room for a neighbour that cannot claim (beyond the paper).
+            Mode::MaintainClosure => {
+                u_close
+                    + self.make_room_velocity(
+                        input,
+                        (l, r),
+                        (left.position, right.position),
+                        &report,
+                        (clearance, normal),
+                    )
+            }
             // eq. 6.
             Mode::GoToGoal => self.goal_term(q) * c.k2,
             Mode::SafeStop | Mode::Done => DVec2::ZERO,
@@ -1012,15 +1039,100 @@ impl Controller {
     /// Unit-bounded tangential velocity that evens the two winding steps (w_l → s → w_r about
     /// the object): counter-clockwise when the step from the left witness is the smaller.
     fn spread_velocity(&self, q: DVec2, own: DVec2, report: &ClosureReport) -> DVec2 {
-        let (a, s, b) = (
-            report.witness_left - q,
-            report.chain_point - q,
-            report.witness_right - q,
-        );
-        let s1 = a.perp_dot(s).atan2(a.dot(s));
-        let s2 = s.perp_dot(b).atan2(s.dot(b));
+        let (s1, s2) = winding_steps(q, report);
         let dang = 0.5 * (s2 - s1);
         (own - q).perp().normalize_or_zero() * (dang / 0.2).clamp(-1.0, 1.0)
+    }
+
+    /// A claimed robot waiting for its team, next to a neighbour that does not claim, slides
+    /// about the object away from that neighbour, towards the angular midpoint of its two
+    /// neighbours (the cyclic averaging of Approach). Robots claim where they stand, so a big
+    /// team keeps the uneven spacing it closed with, and a robot that ends up between two
+    /// neighbours standing close together has two short winding steps: it cannot claim while
+    /// they wait for it, and the team never moves. Only what keeps both pairs in the band is
+    /// kept: a component that would raise a pair's G near the band's top, or lower it near the
+    /// bottom, is removed, each robot removing its own share, so no claimed pair opens
+    /// (Proposition 4's argument one pair at a time, as in `re_form_velocity`).
+    fn make_room_velocity(
+        &self,
+        input: &ControlInput,
+        (l, r): (usize, usize),
+        (left, right): (DVec2, DVec2),
+        report: &ClosureReport,
+        (clearance, normal): (f64, DVec2),
+    ) -> DVec2 {
+        let c = &self.config;
+        let q = input.object.position;
+        let own = input.own.position;
+        let ang = |p: DVec2| (p - q).to_angle();
+        let gap = (ang(right) - ang(left)).rem_euclid(2.0 * PI);
+        let rho = (own - q).length();
+        if gap < 1e-9 || rho < 1e-9 {
+            return DVec2::ZERO;
+        }
+        let offset = (ang(own) - ang(left)).rem_euclid(2.0 * PI);
+        let arc = (0.5 * gap - offset) * rho;
+        // Only away from a neighbour that does not claim: spacing a closed ring evenly about q
+        // is no aim in itself (about a thin object the spacing that overlaps is not even).
+        let away = (!input.claims[l] && arc > 0.0) || (!input.claims[r] && arc < 0.0);
+        if !away {
+            return DVec2::ZERO;
+        }
+        let et = (own - q).perp() / rho;
+        let tangential = (arc / c.reform_ramp).clamp(-1.0, 1.0);
+        let mut u = self.contact_guard(
+            et * (tangential * c.k1),
+            clearance,
+            normal,
+            et * tangential.signum(),
+        );
+        let (top, bottom) = (c.delta1 - c.hysteresis, c.delta2 + c.hysteresis);
+        let blocked = |u: DVec2, pair: &ActiveConstraint| {
+            let rate = u.dot(pair.gradient);
+            (pair.value >= top && rate > 0.0) || (pair.value <= bottom && rate < 0.0)
+        };
+        for _ in 0..3 {
+            for pair in [&report.left, &report.right] {
+                if blocked(u, pair) {
+                    u -= pair.gradient
+                        * (u.dot(pair.gradient) / pair.gradient.length_squared().max(1e-12));
+                }
+            }
+        }
+        if [&report.left, &report.right]
+            .iter()
+            .any(|pair| blocked(u, pair) && u.dot(pair.gradient).abs() > 1e-12)
+        {
+            return DVec2::ZERO;
+        }
+        u
+    }
+
+    /// Radial velocity towards the slot ring for a robot standing further out than the ring
+    /// and than both its neighbours whose two steps go forward but add up to too little to
+    /// claim. Standing out draws both its witnesses towards its own bearing, so both steps are
+    /// short and balanced: spreading, which evens them, leaves it at rest, eq. 3 is zero in
+    /// the band, and its neighbours, which claim, wait for it. Moving in widens both steps.
+    fn pull_in_velocity(
+        &self,
+        q: DVec2,
+        (left, own, right): (Pose, Pose, Pose),
+        slot: DVec2,
+        report: &ClosureReport,
+    ) -> DVec2 {
+        let c = &self.config;
+        let (s1, s2) = winding_steps(q, report);
+        let radius = |p: Pose| (p.position - q).length();
+        let rho = radius(own);
+        let ring = (slot - q).length();
+        let outermost = rho > ring.max(radius(left)).max(radius(right));
+        if !(s1 > 0.0 && s2 > 0.0 && outermost) || rho < 1e-9 {
+            return DVec2::ZERO;
+        }
+        let er = (own.position - q) / rho;
+        // Full speed from two approach tolerances out, none at the ring.
+        let ramp = ((rho - ring) / (2.0 * c.approach_tolerance)).clamp(0.0, 1.0);
+        -er * (ramp * c.k1)
     }
 
     /// Polar approach field: radial to the slot radius, tangential along the circle, so the

@@ -136,6 +136,8 @@ fn run_with_kills(
     // The agents' minimum hold (300 ms): closure claims older than the loss do not count.
     let hold = (0.3 / dt).ceil() as usize;
     let mut team_closed = false;
+    // Each robot's claim as its teammates last saw it (the agents read their statuses).
+    let mut claims = [false; MAX_ROBOTS];
     let mut delta = 0.0;
     let mut out = Outcome {
         reached: false,
@@ -156,6 +158,7 @@ fn run_with_kills(
         }
         let mut cmds = Vec::with_capacity(n);
         let mut all_claim = true;
+        let mut claimed = [false; MAX_ROBOTS];
         let mut line = String::new();
         for (k, ctl) in ctls.iter_mut().enumerate() {
             if !alive[k] {
@@ -164,8 +167,10 @@ fn run_with_kills(
             }
             let mut input = world.input_for(k, &alive, team_closed, delta);
             input.lost = lost;
+            input.claims = claims;
             let o = ctl.step(&input);
-            all_claim &= o.mode.claims_closure() && o.closure.closed;
+            claimed[k] = o.mode.claims_closure() && o.closure.closed;
+            all_claim &= claimed[k];
             cmds.push(o.command);
             if trace && step % 25 == 0 {
                 line += &format!(
@@ -188,6 +193,7 @@ fn run_with_kills(
                 world.object_pose.position.x, world.object_pose.position.y
             );
         }
+        claims = claimed;
         for (k, c) in cmds.iter().enumerate() {
             world.apply(k, c, dt);
         }

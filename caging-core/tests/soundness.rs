@@ -438,9 +438,10 @@ fn full_rotation_claims_about_a_thin_rod_are_caged_in_se2() {
 /// The winding condition bounds the sum of a robot's two steps by 2·angle_margin, not each
 /// step by angle_margin (caging-core/src/closure.rs): with angle_margin at least the error of
 /// one step, the true steps still add up to more than zero. Claims made from perturbed poses
-/// (every robot seen up to 3 mm off, angle_margin 0.05 rad, about four times the largest step
-/// error at these distances) where some robot has a step shorter than angle_margin must leave
-/// the true object caged.
+/// (every robot seen up to 3 mm off, angle_margin 0.05 rad: chain points stand at least about
+/// 0.3 m from the object, so a step errs by up to about 0.02 rad and the margin is a few times
+/// that) where some robot has a step shorter than angle_margin must leave the true object
+/// caged.
 #[test]
 fn claims_from_noisy_poses_with_a_short_step_are_never_escapable() {
     let mut rng = Rng::new(2028);

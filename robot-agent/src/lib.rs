@@ -392,6 +392,7 @@ impl Agent {
                 }
             }
             input.valid[k] = alive;
+            input.claims[k] = alive && k != self.robot && self.teammates[k].closure_claimed;
             // Unseen this frame (a dropout): predicted where last seen, uncertain by how far it
             // could have gone since.
             input.pose_uncertainty[k] = if k == self.robot {
