@@ -6,9 +6,7 @@
 
 use crate::MAX_ROBOTS;
 use crate::closure::{ClosureInput, ClosureReport, closure_test};
-use crate::constraint::{
-    ActiveConstraint, CageGeometry, ObjectEstimate, Pose, RobotShape, ShapeError,
-};
+use crate::constraint::{CageGeometry, ObjectEstimate, Pose, RobotShape, ShapeError};
 use crate::polygon::ConvexPolygon;
 use crate::ring::Ring;
 use glam::DVec2;
@@ -551,6 +549,26 @@ fn winding_steps(q: DVec2, report: &ClosureReport) -> (f64, f64) {
     (a.perp_dot(s).atan2(a.dot(s)), s.perp_dot(b).atan2(s.dot(b)))
 }
 
+/// `u` with every component `blocked(G, rate)` forbids for one of `pairs` (G and its unit
+/// gradient ∂G/∂p_i) projected out. Removing one pair's component can bring back another's, so
+/// a few passes; if two pairs still block, zero: a robot standing still moves no pair.
+fn keep_pairs(u: DVec2, pairs: &[(f64, DVec2)], blocked: impl Fn(f64, f64) -> bool) -> DVec2 {
+    let mut u = u;
+    for _ in 0..3 {
+        for &(g, gradient) in pairs {
+            let rate = u.dot(gradient);
+            if blocked(g, rate) {
+                u -= gradient * rate;
+            }
+        }
+    }
+    let still_blocked = pairs.iter().any(|&(g, gradient)| {
+        let rate = u.dot(gradient);
+        rate.abs() > 1e-12 && blocked(g, rate)
+    });
+    if still_blocked { DVec2::ZERO } else { u }
+}
+
 fn saturate(v: DVec2, max: f64) -> DVec2 {
     let l = v.length();
     if l > max { v * (max / l) } else { v }
@@ -769,7 +787,7 @@ impl Controller {
         let q = input.object.position;
         let at_goal = input.object_at_goal || (q - c.goal).length() <= c.goal_tolerance;
         let n = self.ring.len();
-        let slot = self.slot_target(q, input.own.position, left.position, right.position, n);
+        let slot = self.slot_target(q, me, left.position, right.position, n);
         let near_slot = (slot - input.own.position).length() <= c.approach_tolerance;
 
         // Mode transitions (Fig. 8 plus Approach, SafeStop and Done).
@@ -909,21 +927,37 @@ impl Controller {
         u
     }
 
-    /// Slot: at the slot radius, angularly midway between the two ring neighbours. Iterated by
-    /// every robot this spreads the ring evenly (cyclic averaging) without agreeing on indices.
-    fn slot_target(&self, q: DVec2, own: DVec2, left: DVec2, right: DVec2, n: usize) -> DVec2 {
-        let ang = |p: DVec2| {
-            let d = p - q;
-            d.y.atan2(d.x)
-        };
-        let bl = ang(left);
-        let mut gap = ang(right) - bl;
-        gap = gap.rem_euclid(2.0 * PI);
-        if gap < 1e-9 {
-            gap = 2.0 * PI;
+    /// Slot: at the slot radius, at this robot's place in the evenly spaced ring
+    /// (`even_slot_bearing`), or angularly midway between its two ring neighbours if that is
+    /// undefined.
+    fn slot_target(&self, q: DVec2, me: usize, left: DVec2, right: DVec2, n: usize) -> DVec2 {
+        let bearing = self.even_slot_bearing(q, me).unwrap_or_else(|| {
+            let bl = (left - q).to_angle();
+            let gap = ((right - q).to_angle() - bl).rem_euclid(2.0 * PI);
+            bl + 0.5 * if gap < 1e-9 { 2.0 * PI } else { gap }
+        });
+        q + DVec2::from_angle(bearing) * self.slot_radius(n)
+    }
+
+    /// Bearing of this robot's slot in the evenly spaced ring nearest to where the ring's
+    /// robots stand: rank k of n at φ + 2πk/n, φ the circular mean of θ_j − 2πk_j/n over the
+    /// ring. Every robot computes it from the same poses, so the slots agree up to noise, keep
+    /// the ring's order, and spread a clustered arrival in one move (the neighbours' midpoint
+    /// leaves the middle of a cluster where it is: only its ends spread). None if the mean is
+    /// undefined.
+    fn even_slot_bearing(&self, q: DVec2, me: usize) -> Option<f64> {
+        let n = self.ring.len();
+        let me = self.ring.rank(me)?;
+        if n < 3 {
+            return None;
         }
-        let _ = own;
-        q + DVec2::from_angle(bl + 0.5 * gap) * self.slot_radius(n)
+        let step = 2.0 * PI / n as f64;
+        let mut sum = DVec2::ZERO;
+        for (k, j) in self.ring.order().enumerate() {
+            let d = self.positions[j] - q;
+            sum += DVec2::from_angle(d.y.atan2(d.x) - step * k as f64);
+        }
+        (sum.length() > 1e-6 * n as f64).then(|| sum.to_angle() + step * me as f64)
     }
 
     /// Re-forming around lost bodies. Each living robot slides about the object towards the
@@ -1003,37 +1037,28 @@ impl Controller {
         }
         let pairs = &pairs[..count];
         let hold = c.delta1 - c.hysteresis;
-        let guarded = |g: f64| g <= 0.0 && g >= hold - c.hysteresis;
-        let mut u = u;
-        for _ in 0..3 {
-            for &(g, grad) in pairs {
-                let rate = u.dot(grad);
-                if guarded(g) && rate > 0.0 {
-                    u -= grad * rate;
-                }
-            }
-        }
-        // Two guarded pairs can leave no admissible direction: stand still, which is safe.
-        if pairs
-            .iter()
-            .any(|&(g, grad)| guarded(g) && u.dot(grad) > 1e-12)
-        {
-            u = DVec2::ZERO;
-        }
+        // Near the hold threshold an overlapping pair may not open any further.
+        let mut u = keep_pairs(u, pairs, |g, rate| {
+            g <= 0.0 && g >= hold - c.hysteresis && rate > 0.0
+        });
         // Pull back into any overlapping pair that drifted past the hold threshold.
         for &(g, grad) in pairs {
             if g <= 0.0 && g > hold {
                 u -= grad * (c.k1 * ((g - hold) / c.hysteresis.max(1e-6)).min(1.0));
             }
         }
-        // Never into the object.
-        if clearance < 0.5 * c.contact_tolerance {
-            let un = u.dot(normal);
-            if un < 0.0 {
-                u -= normal * un;
-            }
+        self.not_into_object(u, clearance, normal)
+    }
+
+    /// `u` without its component into the object when in contact: a filter that projects out
+    /// other components can bring it back after `contact_guard` removed it.
+    fn not_into_object(&self, u: DVec2, clearance: f64, normal: DVec2) -> DVec2 {
+        let un = u.dot(normal);
+        if clearance < 0.5 * self.config.contact_tolerance && un < 0.0 {
+            u - normal * un
+        } else {
+            u
         }
-        u
     }
 
     /// Unit-bounded tangential velocity that evens the two winding steps (w_l → s → w_r about
@@ -1046,13 +1071,13 @@ impl Controller {
 
     /// A claimed robot waiting for its team, next to a neighbour that does not claim, slides
     /// about the object away from that neighbour, towards the angular midpoint of its two
-    /// neighbours (the cyclic averaging of Approach). Robots claim where they stand, so a big
+    /// neighbours (cyclic averaging). Robots claim where they stand, so a big
     /// team keeps the uneven spacing it closed with, and a robot that ends up between two
     /// neighbours standing close together has two short winding steps: it cannot claim while
     /// they wait for it, and the team never moves. Only what keeps both pairs in the band is
     /// kept: a component that would raise a pair's G near the band's top, or lower it near the
-    /// bottom, is removed, each robot removing its own share, so no claimed pair opens
-    /// (Proposition 4's argument one pair at a time, as in `re_form_velocity`).
+    /// bottom, is removed (`keep_pairs`), each robot removing its own share, so no claimed pair
+    /// opens (Proposition 4's argument one pair at a time, as in `re_form_velocity`).
     fn make_room_velocity(
         &self,
         input: &ControlInput,
@@ -1080,32 +1105,19 @@ impl Controller {
         }
         let et = (own - q).perp() / rho;
         let tangential = (arc / c.reform_ramp).clamp(-1.0, 1.0);
-        let mut u = self.contact_guard(
+        let u = self.contact_guard(
             et * (tangential * c.k1),
             clearance,
             normal,
             et * tangential.signum(),
         );
         let (top, bottom) = (c.delta1 - c.hysteresis, c.delta2 + c.hysteresis);
-        let blocked = |u: DVec2, pair: &ActiveConstraint| {
-            let rate = u.dot(pair.gradient);
-            (pair.value >= top && rate > 0.0) || (pair.value <= bottom && rate < 0.0)
-        };
-        for _ in 0..3 {
-            for pair in [&report.left, &report.right] {
-                if blocked(u, pair) {
-                    u -= pair.gradient
-                        * (u.dot(pair.gradient) / pair.gradient.length_squared().max(1e-12));
-                }
-            }
-        }
-        if [&report.left, &report.right]
-            .iter()
-            .any(|pair| blocked(u, pair) && u.dot(pair.gradient).abs() > 1e-12)
-        {
-            return DVec2::ZERO;
-        }
-        u
+        let pairs = [report.left, report.right].map(|pair| (pair.value, pair.gradient));
+        // Near either edge of the band a pair may only move back into it.
+        let u = keep_pairs(u, &pairs, |g, rate| {
+            (g >= top && rate > 0.0) || (g <= bottom && rate < 0.0)
+        });
+        self.not_into_object(u, clearance, normal)
     }
 
     /// Radial velocity towards the slot ring for a robot standing further out than the ring

@@ -1,5 +1,6 @@
-//! The controllers of a big team on their own (holonomic, q̇ = u, no bodies): what moves a robot
-//! whose closure test fails while its claimed neighbours wait for it.
+//! The controllers of a big team on their own (holonomic, q̇ = u, no bodies): how the team comes
+//! to close, from a clustered arrival and around a robot whose closure test fails while its
+//! claimed neighbours wait for it.
 
 use caging_core::*;
 use glam::DVec2;
@@ -7,30 +8,43 @@ use glam::DVec2;
 const TEAM: usize = 52;
 const PERIOD_S: f64 = 0.01;
 
-/// A team as campaign seed 2028 trial 17 draws it: 52 rectangular robots about an 11-gon of
-/// circumradius 2.31 m, with the margins the launcher derives for its perception settings.
-fn big_team() -> (ControllerConfig, ConvexPolygon, RobotShape) {
-    let object = ConvexPolygon::regular(11, 2.3121).unwrap();
-    let shape = RobotShape::Polygon(ConvexPolygon::rectangle(0.182, 0.129).unwrap());
+/// The configuration the launcher derives for `robots` robots of `shape` about `object` with
+/// pose errors of `position_std` (the campaign's speeds and gains).
+fn team_config(
+    object: &ConvexPolygon,
+    shape: &RobotShape,
+    robots: usize,
+    position_std: f64,
+    goal: DVec2,
+) -> ControllerConfig {
     let mut config = ControllerConfig {
         k1: 0.12,
         k2: 0.15,
         max_speed: 0.4,
-        goal: DVec2::new(-1.18, 1.308),
+        goal,
         ..Default::default()
     };
     let inputs = MarginInputs {
-        robots: TEAM,
-        position_std: 0.00367,
+        robots,
+        position_std,
         bound_sigma: 3.0,
         pose_age_s: 0.03,
         period_s: PERIOD_S,
         max_speed: config.max_speed,
         k1: config.k1,
     };
-    Margins::derive(&object, &shape, &inputs)
+    Margins::derive(object, shape, &inputs)
         .unwrap()
         .apply(&mut config);
+    config
+}
+
+/// A team as campaign seed 2028 trial 17 draws it: 52 rectangular robots about an 11-gon of
+/// circumradius 2.31 m, with the margins the launcher derives for its perception settings.
+fn big_team() -> (ControllerConfig, ConvexPolygon, RobotShape) {
+    let object = ConvexPolygon::regular(11, 2.3121).unwrap();
+    let shape = RobotShape::Polygon(ConvexPolygon::rectangle(0.182, 0.129).unwrap());
+    let config = team_config(&object, &shape, TEAM, 0.00367, DVec2::new(-1.18, 1.308));
     (config, object, shape)
 }
 
@@ -170,4 +184,48 @@ fn a_team_stuck_around_a_robot_squeezed_out_of_the_ring_closes() {
         p.length()
     );
     println!("closed after {seconds:.2} s");
+}
+
+/// Campaign seed 2028 trial 15: 41 robots of 0.22 × 0.15 m start on an arc of 82° 10 m from an
+/// 11-gon of circumradius 3.04 m. When the team first closes, ring neighbours must stand further
+/// apart than two bounding radii (bodies clear of each other). Before, each robot's slot was the
+/// angular midpoint of its neighbours, which leaves the middle of a cluster where it is: the arc
+/// came in along its own bearings, 0.036 rad apart (0.12 m at the 3.3 m slot ring), where in the
+/// trial the bodies jammed and pushed each other out of the ring, stuck; here, without bodies,
+/// the team did not close in 300 s.
+#[test]
+fn a_team_arriving_clustered_spreads_around_the_object_before_it_closes() {
+    const ROBOTS: usize = 41;
+    let object = ConvexPolygon::regular(11, 3.0399).unwrap();
+    let shape = RobotShape::Polygon(ConvexPolygon::rectangle(0.218, 0.146).unwrap());
+    let config = team_config(&object, &shape, ROBOTS, 0.00796, DVec2::new(1.132, 0.858));
+    let mut controllers: Vec<Controller> = (0..ROBOTS)
+        .map(|_| Controller::new(config, &object, shape.clone(), Kinematics::Holonomic).unwrap())
+        .collect();
+    let (from, to) = (94.3f64.to_radians(), 176.1f64.to_radians());
+    let mut poses: Vec<Pose> = (0..ROBOTS)
+        .map(|k| {
+            let bearing = from + (to - from) * k as f64 / (ROBOTS - 1) as f64;
+            Pose::new(DVec2::from_angle(bearing) * 10.148, 0.0)
+        })
+        .collect();
+    let mut claims = [false; MAX_ROBOTS];
+    let mut seconds = 0.0;
+    let mut closed = false;
+    while !closed && seconds < 300.0 {
+        closed = step_team(&mut controllers, &mut poses, &mut claims, false);
+        seconds += PERIOD_S;
+    }
+    assert!(closed, "the team did not close in 300 s");
+    let mut by_bearing = poses.clone();
+    by_bearing.sort_by(|a, b| a.position.to_angle().total_cmp(&b.position.to_angle()));
+    let closest = (0..ROBOTS)
+        .map(|k| (by_bearing[k].position - by_bearing[(k + 1) % ROBOTS].position).length())
+        .fold(f64::INFINITY, f64::min);
+    let bodies = 2.0 * controllers[0].geometry().robot_bounding_radius();
+    assert!(
+        closest > bodies,
+        "closed after {seconds:.2} s with ring neighbours {closest:.3} m apart, bodies {bodies:.3} m"
+    );
+    println!("closed after {seconds:.2} s, ring neighbours at least {closest:.3} m apart");
 }

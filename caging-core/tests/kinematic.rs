@@ -440,19 +440,19 @@ fn sweep(name: &str, seeds: std::ops::Range<u64>, kin: Kinematics, spin: f64) ->
 
 #[test]
 fn end_to_end_holonomic() {
-    // The 90 % bar was set on a translating object; with pushes turning it (DEFAULT_SPIN) the
-    // sweep reaches 21/24 (seed 1004 stalls short of the goal), so the bar holds for spin 0
-    // and the turning world's rate is asserted at the differential-drive bar.
+    // The 90 % bar was set on a translating object; the turning world (DEFAULT_SPIN, once 21/24,
+    // now 57/60) is held to the differential-drive bar. 60 seeds, not 24: a small window's rate
+    // moves by a trial or two with any change to where a team closes.
     let (ok, trials) = sweep(
         "end-to-end holonomic",
-        1000..1024,
+        1000..1060,
         Kinematics::Holonomic,
         0.0,
     );
     assert!(ok * 10 >= trials * 9, "success {ok}/{trials}");
     let (ok, trials) = sweep(
         "end-to-end holonomic, object turning",
-        1000..1024,
+        1000..1060,
         Kinematics::Holonomic,
         DEFAULT_SPIN,
     );
@@ -464,9 +464,10 @@ fn end_to_end_holonomic() {
 
 #[test]
 fn end_to_end_differential_drive() {
+    // 40 seeds: 30/40 with either Approach slot; the first 10 alone went 8/10 to 5/10.
     let (ok, trials) = sweep(
         "end-to-end differential drive",
-        5000..5010,
+        5000..5040,
         Kinematics::DifferentialDrive,
         DEFAULT_SPIN,
     );
