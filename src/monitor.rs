@@ -8,6 +8,7 @@
 //! both give the same report.
 
 use caging_core::se2::Se2Verdict;
+use caging_core::truth::{eroded, in_contact};
 use caging_core::{ConvexPolygon, Mode, Pose};
 use caging_runtime::rt_loop::percentiles_us;
 use caging_runtime::scenario::DeadRobotPolicy;
@@ -70,24 +71,6 @@ struct FaultState {
     truth_recaged: bool,
 }
 
-/// The footprint outline eroded by at least `by` on every side: scaled about its centroid by
-/// 1 − by/h_min, which moves each edge (at distance h ≥ h_min) inward by (by/h_min)·h ≥ by.
-fn eroded(outline: &[DVec2], by: f64) -> Vec<DVec2> {
-    let centroid = outline.iter().copied().sum::<DVec2>() / outline.len() as f64;
-    let h_min = (0..outline.len())
-        .map(|k| {
-            let (a, b) = (outline[k], outline[(k + 1) % outline.len()]);
-            let edge = (b - a).normalize_or_zero();
-            edge.perp_dot(centroid - a).abs()
-        })
-        .fold(f64::INFINITY, f64::min);
-    let scale = (1.0 - by / h_min).max(0.5);
-    outline
-        .iter()
-        .map(|v| centroid + (*v - centroid) * scale)
-        .collect()
-}
-
 /// World-frame footprints of every robot body present, for the truth monitor.
 fn footprints(world: &WorldState, outline: &[DVec2]) -> Vec<Vec<DVec2>> {
     world
@@ -102,59 +85,6 @@ fn footprints(world: &WorldState, outline: &[DVec2]) -> Vec<Vec<DVec2>> {
                 .collect()
         })
         .collect()
-}
-
-/// How deep two convex polygons overlap: the least distance one must move along an edge
-/// normal of either to separate them (the separating axis theorem), 0 when they do not.
-fn penetration_depth(a: &[DVec2], b: &[DVec2]) -> f64 {
-    let support = |poly: &[DVec2], dir: DVec2| {
-        poly.iter()
-            .map(|v| v.dot(dir))
-            .fold(f64::NEG_INFINITY, f64::max)
-    };
-    let mut depth = f64::INFINITY;
-    for poly in [a, b] {
-        for k in 0..poly.len() {
-            let edge = poly[(k + 1) % poly.len()] - poly[k];
-            let normal = edge.perp().normalize_or_zero();
-            if normal == DVec2::ZERO {
-                continue;
-            }
-            // Overlap of the two shadows on this axis (either orientation of the normal).
-            let overlap = support(a, normal) + support(b, -normal);
-            let overlap = overlap.min(support(a, -normal) + support(b, normal));
-            depth = depth.min(overlap);
-            if depth <= 0.0 {
-                return 0.0;
-            }
-        }
-    }
-    if depth.is_finite() { depth } else { 0.0 }
-}
-
-/// The bodies as the truth checks take them: a body pressed into the object deeper than the
-/// contact tolerance is eroded by that depth too, so the object touches it instead of lying
-/// inside its C-obstacle. Eroding only shrinks C-obstacles, so a "caged" verdict stays one the
-/// full-size bodies would give at the nearest touching configuration (never optimistic).
-fn in_contact(mut bodies: Vec<Vec<DVec2>>, object: &ConvexPolygon, pose: Pose) -> Vec<Vec<DVec2>> {
-    let object_world = object.transformed(pose.position, pose.theta);
-    let reach = object.circumradius();
-    for body in &mut bodies {
-        let centre = body.iter().copied().sum::<DVec2>() / body.len().max(1) as f64;
-        let radius = body
-            .iter()
-            .map(|v| (*v - centre).length())
-            .fold(0.0, f64::max);
-        if (centre - pose.position).length() > reach + radius {
-            continue; // the bounding circles are apart
-        }
-        let depth = penetration_depth(body, &object_world);
-        if depth > 0.0 {
-            // A hair more than the depth, so the two only touch.
-            *body = eroded(body, depth * 1.01 + 1e-6);
-        }
-    }
-    bodies
 }
 
 pub struct Monitor {

@@ -787,8 +787,7 @@ impl Controller {
         let q = input.object.position;
         let at_goal = input.object_at_goal || (q - c.goal).length() <= c.goal_tolerance;
         let n = self.ring.len();
-        let slot = self.slot_target(q, me, left.position, right.position, n);
-        let near_slot = (slot - input.own.position).length() <= c.approach_tolerance;
+        let slot_radius = self.slot_radius(n);
 
         // Mode transitions (Fig. 8 plus Approach, SafeStop and Done).
         let mut mode = match self.mode {
@@ -796,6 +795,11 @@ impl Controller {
             Mode::SafeStop => Mode::Enclose,
             m => m,
         };
+        // Only Approach and Enclose's return test need the slot's bearing (O(n) to find).
+        let slot = matches!(mode, Mode::Approach | Mode::Enclose)
+            .then(|| self.slot_target(q, me, left.position, right.position, slot_radius));
+        let near_slot =
+            slot.is_some_and(|s| (s - input.own.position).length() <= c.approach_tolerance);
         // Approach hands over near the slot, or when the full local closure test (overlaps
         // and winding) is nearly satisfied; pairwise overlaps alone are not enough (robots
         // clustered on one side overlap pairwise but do not wind around the object).
@@ -803,10 +807,10 @@ impl Controller {
         // Only from inside the slot ring: the local test passes for the middle robots of a
         // cluster far out (their own steps wind), and a robot that stops approaching there
         // holds the ring out in a lobe it never leaves, since in the band nothing pulls it in.
-        let outside_ring =
-            (input.own.position - q).length() > (slot - q).length() + c.approach_tolerance;
+        let outside_ring = (input.own.position - q).length() > slot_radius + c.approach_tolerance;
         let nearly_closed = gl <= c.delta1 && gr <= c.delta1 && winding_ok && !outside_ring;
-        let far = (slot - input.own.position).length() > 2.0 * c.approach_tolerance;
+        let far =
+            slot.is_some_and(|s| (s - input.own.position).length() > 2.0 * c.approach_tolerance);
         // Clustered: the overlaps hold but the chain does not wind (the winding of pairs that
         // do not overlap is meaningless, their witnesses are not in both C-obstacles).
         let clustered =
@@ -863,14 +867,16 @@ impl Controller {
                     (clearance, normal),
                 )
             }
-            Mode::Approach => self.approach_velocity(q, input.own.position, slot),
+            Mode::Approach => slot.map_or(DVec2::ZERO, |s| {
+                self.approach_velocity(q, input.own.position, s)
+            }),
             // eq. 3, plus a tangential spreading term while the winding condition fails, so a
             // robot whose overlaps hold but that sits angularly on top of a neighbour's
             // witness (a = b = 0) does not stall.
             Mode::Enclose if !winding_ok => {
                 u_close
                     + self.spread_velocity(q, input.own.position, &report) * c.k1
-                    + self.pull_in_velocity(q, (left, input.own, right), slot, &report)
+                    + self.pull_in_velocity(q, (left, input.own, right), slot_radius, &report)
             }
             Mode::Enclose => u_close,
             // eq. 4; the goal term pauses while the team has not confirmed closure.
@@ -927,37 +933,47 @@ impl Controller {
         u
     }
 
-    /// Slot: at the slot radius, at this robot's place in the evenly spaced ring
-    /// (`even_slot_bearing`), or angularly midway between its two ring neighbours if that is
+    /// Slot: at `radius` (the slot radius), at this robot's place in the evenly spaced ring
+    /// (`even_slot_direction`), or angularly midway between its two ring neighbours if that is
     /// undefined.
-    fn slot_target(&self, q: DVec2, me: usize, left: DVec2, right: DVec2, n: usize) -> DVec2 {
-        let bearing = self.even_slot_bearing(q, me).unwrap_or_else(|| {
+    fn slot_target(&self, q: DVec2, me: usize, left: DVec2, right: DVec2, radius: f64) -> DVec2 {
+        let direction = self.even_slot_direction(q, me).unwrap_or_else(|| {
             let bl = (left - q).to_angle();
             let gap = ((right - q).to_angle() - bl).rem_euclid(2.0 * PI);
-            bl + 0.5 * if gap < 1e-9 { 2.0 * PI } else { gap }
+            DVec2::from_angle(bl + 0.5 * if gap < 1e-9 { 2.0 * PI } else { gap })
         });
-        q + DVec2::from_angle(bearing) * self.slot_radius(n)
+        q + direction * radius
     }
 
-    /// Bearing of this robot's slot in the evenly spaced ring nearest to where the ring's
-    /// robots stand: rank k of n at φ + 2πk/n, φ the circular mean of θ_j − 2πk_j/n over the
-    /// ring. Every robot computes it from the same poses, so the slots agree up to noise, keep
-    /// the ring's order, and spread a clustered arrival in one move (the neighbours' midpoint
-    /// leaves the middle of a cluster where it is: only its ends spread). None if the mean is
-    /// undefined.
-    fn even_slot_bearing(&self, q: DVec2, me: usize) -> Option<f64> {
+    /// Unit direction from `q` of this robot's slot in the evenly spaced ring nearest to where
+    /// the ring's robots stand: rank k of n at φ + 2πk/n, φ the circular mean of θ_j − 2πk/n
+    /// over the ring (θ_j the bearing of the robot of rank j). Every robot computes it from
+    /// the same poses, so the slots agree up to noise, keep the ring's order, and spread a
+    /// clustered arrival in one move (the neighbours' midpoint leaves the middle of a cluster
+    /// where it is: only its ends spread). The mean is a sum of unit bearings rotated by
+    /// e^{−i2πk/n}, the rotation advanced by one complex product per robot: one sin/cos per
+    /// call, not one per robot. None if the mean is undefined.
+    fn even_slot_direction(&self, q: DVec2, me: usize) -> Option<DVec2> {
         let n = self.ring.len();
         let me = self.ring.rank(me)?;
         if n < 3 {
             return None;
         }
-        let step = 2.0 * PI / n as f64;
+        let (sin, cos) = (2.0 * PI / n as f64).sin_cos();
+        let back_one_slot = DVec2::new(cos, -sin);
+        let mut back = DVec2::X;
+        let mut mine = DVec2::X;
         let mut sum = DVec2::ZERO;
         for (k, j) in self.ring.order().enumerate() {
-            let d = self.positions[j] - q;
-            sum += DVec2::from_angle(d.y.atan2(d.x) - step * k as f64);
+            if k == me {
+                mine = back;
+            }
+            sum += back.rotate((self.positions[j] - q).normalize_or_zero());
+            back = back_one_slot.rotate(back);
         }
-        (sum.length() > 1e-6 * n as f64).then(|| sum.to_angle() + step * me as f64)
+        // `mine` is e^{−i2πk/n} for this robot's rank k; its conjugate turns φ to the slot.
+        (sum.length() > 1e-6 * n as f64)
+            .then(|| DVec2::new(mine.x, -mine.y).rotate(sum.normalize()))
     }
 
     /// Re-forming around lost bodies. Each living robot slides about the object towards the
@@ -1129,14 +1145,13 @@ impl Controller {
         &self,
         q: DVec2,
         (left, own, right): (Pose, Pose, Pose),
-        slot: DVec2,
+        ring: f64,
         report: &ClosureReport,
     ) -> DVec2 {
         let c = &self.config;
         let (s1, s2) = winding_steps(q, report);
         let radius = |p: Pose| (p.position - q).length();
         let rho = radius(own);
-        let ring = (slot - q).length();
         let outermost = rho > ring.max(radius(left)).max(radius(right));
         if !(s1 > 0.0 && s2 > 0.0 && outermost) || rho < 1e-9 {
             return DVec2::ZERO;

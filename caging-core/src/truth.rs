@@ -85,6 +85,82 @@ pub fn object_caged(
     object_caged_footprints(object, object_pose, &fps)
 }
 
+/// The footprint outline eroded by at least `by` on every side: scaled about its centroid by
+/// 1 − by/h_min, which moves each edge (at distance h ≥ h_min) inward by (by/h_min)·h ≥ by.
+pub fn eroded(outline: &[DVec2], by: f64) -> Vec<DVec2> {
+    let centroid = outline.iter().copied().sum::<DVec2>() / outline.len() as f64;
+    let h_min = (0..outline.len())
+        .map(|k| {
+            let (a, b) = (outline[k], outline[(k + 1) % outline.len()]);
+            let edge = (b - a).normalize_or_zero();
+            edge.perp_dot(centroid - a).abs()
+        })
+        .fold(f64::INFINITY, f64::min);
+    let scale = (1.0 - by / h_min).max(0.5);
+    outline
+        .iter()
+        .map(|v| centroid + (*v - centroid) * scale)
+        .collect()
+}
+
+/// How deep two convex polygons overlap: the least distance one must move along an edge
+/// normal of either to separate them (the separating axis theorem), 0 when they do not.
+pub fn penetration_depth(a: &[DVec2], b: &[DVec2]) -> f64 {
+    let support = |poly: &[DVec2], dir: DVec2| {
+        poly.iter()
+            .map(|v| v.dot(dir))
+            .fold(f64::NEG_INFINITY, f64::max)
+    };
+    let mut depth = f64::INFINITY;
+    for poly in [a, b] {
+        for k in 0..poly.len() {
+            let edge = poly[(k + 1) % poly.len()] - poly[k];
+            let normal = edge.perp().normalize_or_zero();
+            if normal == DVec2::ZERO {
+                continue;
+            }
+            // Overlap of the two shadows on this axis (either orientation of the normal).
+            let overlap = support(a, normal) + support(b, -normal);
+            let overlap = overlap.min(support(a, -normal) + support(b, normal));
+            depth = depth.min(overlap);
+            if depth <= 0.0 {
+                return 0.0;
+            }
+        }
+    }
+    if depth.is_finite() { depth } else { 0.0 }
+}
+
+/// World-frame footprints as the truth checks take them: a body pressed into the object (a
+/// physics engine's contacts, or a kinematic push, leave bodies overlapping it by up to a few
+/// millimetres) is eroded by its depth, so the object touches it instead of lying inside its
+/// C-obstacle, which would read "uncaged" however tightly the team holds it. Eroding only shrinks C-obstacles, so a "caged" verdict stays one the
+/// full-size bodies would give at the nearest touching configuration (never optimistic).
+pub fn in_contact(
+    mut bodies: Vec<Vec<DVec2>>,
+    object: &ConvexPolygon,
+    pose: Pose,
+) -> Vec<Vec<DVec2>> {
+    let object_world = object.transformed(pose.position, pose.theta);
+    let reach = object.circumradius();
+    for body in &mut bodies {
+        let centre = body.iter().copied().sum::<DVec2>() / body.len().max(1) as f64;
+        let radius = body
+            .iter()
+            .map(|v| (*v - centre).length())
+            .fold(0.0, f64::max);
+        if (centre - pose.position).length() > reach + radius {
+            continue; // the bounding circles are apart
+        }
+        let depth = penetration_depth(body, &object_world);
+        if depth > 0.0 {
+            // A hair more than the depth, so the two only touch.
+            *body = eroded(body, depth * 1.01 + 1e-6);
+        }
+    }
+    bodies
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -118,5 +194,20 @@ mod tests {
         );
         assert!(!crate::se2::caged_under_any_rotation(&object, pose, &open));
         assert!(!object_caged_footprints(&object, pose, &open));
+    }
+
+    #[test]
+    fn separated_polygons_have_no_penetration_and_overlapping_squares_the_overlap() {
+        let square = |x: f64| {
+            vec![
+                DVec2::new(x, 0.0),
+                DVec2::new(x + 1.0, 0.0),
+                DVec2::new(x + 1.0, 1.0),
+                DVec2::new(x, 1.0),
+            ]
+        };
+        assert_eq!(penetration_depth(&square(0.0), &square(1.5)), 0.0);
+        assert!((penetration_depth(&square(0.0), &square(0.9)) - 0.1).abs() < 1e-12);
+        assert!((penetration_depth(&square(0.0), &square(-0.75)) - 0.25).abs() < 1e-12);
     }
 }

@@ -91,45 +91,29 @@ fn run(
     dt: f64,
     on_step: impl FnMut(&World, bool),
 ) -> Outcome {
-    run_with_kills(
-        cfg,
-        object,
-        shape,
-        kin,
-        starts,
-        goal,
-        max_steps,
-        dt,
-        &[],
-        DEFAULT_SPIN,
-        on_step,
-    )
+    let world = World::new(object, Pose::new(DVec2::ZERO, 0.0), shape, starts);
+    run_with_kills(cfg, world, kin, goal, max_steps, dt, &[], on_step)
 }
 
-/// `run`, killing robot k at step s for every (s, k) in `kills`: its body stays where it
-/// stopped and the living robots treat it as lost (as robot-agent does) until they re-close;
-/// pushes turn the object by `spin` (common::World).
+/// `run` in `world` (its robots at their starts), killing robot k at step s for every (s, k)
+/// in `kills`: its body stays where it stopped and the living robots treat it as lost (as
+/// robot-agent does) until they re-close.
 #[allow(clippy::too_many_arguments)]
 fn run_with_kills(
     cfg: ControllerConfig,
-    object: ConvexPolygon,
-    shape: RobotShape,
+    mut world: World,
     kin: Kinematics,
-    starts: Vec<Pose>,
     goal: DVec2,
     max_steps: usize,
     dt: f64,
     kills: &[(usize, usize)],
-    spin: f64,
     mut on_step: impl FnMut(&World, bool),
 ) -> Outcome {
-    let n = starts.len();
+    let n = world.robots.len();
     let trace = std::env::var("CAGE_TRACE").is_ok();
     let mut ctls: Vec<Controller> = (0..n)
-        .map(|_| Controller::new(cfg, &object, shape.clone(), kin).unwrap())
+        .map(|_| Controller::new(cfg, &world.object, world.shape.clone(), kin).unwrap())
         .collect();
-    let mut world = World::new(object, Pose::new(DVec2::ZERO, 0.0), shape, starts);
-    world.spin = spin;
     let mut alive = vec![true; n];
     let mut lost = [false; MAX_ROBOTS];
     let mut lost_at = 0;
@@ -382,19 +366,9 @@ fn trial(seed: u64, kin: Kinematics, spin: f64) -> (bool, String) {
     };
     let goal = DVec2::from_angle(rng.uniform(0.0, 6.3)) * rng.uniform(1.5, 2.5);
     let dt = 0.04;
-    let out = run_with_kills(
-        config(goal),
-        object,
-        shape.clone(),
-        kin,
-        starts,
-        goal,
-        2500,
-        dt,
-        &[],
-        spin,
-        |_, _| {},
-    );
+    let mut world = World::new(object, Pose::new(DVec2::ZERO, 0.0), shape.clone(), starts);
+    world.spin = spin;
+    let out = run_with_kills(config(goal), world, kin, goal, 2500, dt, &[], |_, _| {});
     let ok = out.reached && !out.cage_broken;
     (
         ok,
@@ -440,8 +414,8 @@ fn sweep(name: &str, seeds: std::ops::Range<u64>, kin: Kinematics, spin: f64) ->
 
 #[test]
 fn end_to_end_holonomic() {
-    // The 90 % bar was set on a translating object; the turning world (DEFAULT_SPIN, once 21/24,
-    // now 57/60) is held to the differential-drive bar. 60 seeds, not 24: a small window's rate
+    // The 90 % bar was set on a translating object (60/60 now); the turning world
+    // (DEFAULT_SPIN, once 21/24, now 57/60) is held to the differential-drive bar. 60 seeds, not 24: a small window's rate
     // moves by a trial or two with any change to where a team closes.
     let (ok, trials) = sweep(
         "end-to-end holonomic",
@@ -464,7 +438,10 @@ fn end_to_end_holonomic() {
 
 #[test]
 fn end_to_end_differential_drive() {
-    // 40 seeds: 30/40 with either Approach slot; the first 10 alone went 8/10 to 5/10.
+    // 40 seeds: 34/40 (30/40 while `World::caged` counted a robot squeezing the object by a
+    // rounding error as a broken cage); the first 10 alone once went 8/10 to 5/10. What still
+    // fails is the cage opening in transport: a unicycle's axle moves along its heading, not
+    // with u, so a pair does not move in parallel as Proposition 4 assumes.
     let (ok, trials) = sweep(
         "end-to-end differential drive",
         5000..5040,
@@ -564,17 +541,20 @@ fn survives_kills(
     let first = kill_steps.iter().map(|k| k.0).min().unwrap_or(0);
     let tau = std::f64::consts::TAU;
     let starts = arc_starts(n, 1.0, 0.3, 0.3 + tau * (n - 1) as f64 / n as f64, 0.0);
+    let world = World::new(
+        object.clone(),
+        Pose::new(DVec2::ZERO, 0.0),
+        RobotShape::Disc { radius: 0.08 },
+        starts,
+    );
     let out = run_with_kills(
         scenario_config(goal),
-        object.clone(),
-        RobotShape::Disc { radius: 0.08 },
+        world,
         Kinematics::Holonomic,
-        starts,
         goal,
         step(max_s),
         dt,
         &kill_steps,
-        DEFAULT_SPIN,
         |_, _| {},
     );
     println!(
@@ -626,4 +606,44 @@ fn losing_two_of_six_one_after_the_other_stays_caged_and_reaches_the_goal() {
         }
     }
     assert!(failures.is_empty(), "failed: {failures:?}");
+}
+
+/// An object that stops moving in transport (wedged, or too heavy to push): the robots behind
+/// it push in vain while those ahead of it drive on with the goal term and open their pairs
+/// (campaign seed 2028 trial 11, three unicycles about a 9-gon, its rear two jammed against
+/// it). The team must hold the cage however long the object stays put.
+#[test]
+fn a_team_whose_object_stalls_in_transport_keeps_it_caged() {
+    for kin in [Kinematics::Holonomic, Kinematics::DifferentialDrive] {
+        let object = ConvexPolygon::regular(9, 0.23).unwrap();
+        let shape = rectangle_robot(0.127, 0.101);
+        let goal = DVec2::new(1.8, 0.9);
+        let probe = Controller::new(scenario_config(goal), &object, shape.clone(), kin).unwrap();
+        let n = 3;
+        let tau = std::f64::consts::TAU;
+        let starts = arc_starts(n, probe.slot_radius(n), 0.2, 0.2 + tau * 2.0 / 3.0, 0.4);
+        let mut world = World::new(object, Pose::new(DVec2::ZERO, 0.0), shape, starts);
+        world.pinned = true;
+        let dt = 0.04;
+        let out = run_with_kills(
+            scenario_config(goal),
+            world,
+            kin,
+            goal,
+            (20.0 / dt) as usize,
+            dt,
+            &[],
+            |_, _| {},
+        );
+        println!(
+            "{kin:?}: closed at {:?} s, broken {}",
+            out.closed_at.map(|s| s as f64 * dt),
+            out.cage_broken
+        );
+        assert!(out.closed_at.is_some(), "{kin:?}: the team never closed");
+        assert!(
+            !out.cage_broken,
+            "{kin:?}: the cage opened while the object was stalled"
+        );
+    }
 }

@@ -531,21 +531,6 @@ fn press_in(w: &mut WorldState, i: usize, by: f64) {
 }
 
 #[test]
-fn separated_polygons_have_no_penetration_and_overlapping_squares_the_overlap() {
-    let square = |x: f64| {
-        vec![
-            DVec2::new(x, 0.0),
-            DVec2::new(x + 1.0, 0.0),
-            DVec2::new(x + 1.0, 1.0),
-            DVec2::new(x, 1.0),
-        ]
-    };
-    assert_eq!(penetration_depth(&square(0.0), &square(1.5)), 0.0);
-    assert!((penetration_depth(&square(0.0), &square(0.9)) - 0.1).abs() < 1e-12);
-    assert!((penetration_depth(&square(0.0), &square(-0.75)) - 0.25).abs() < 1e-12);
-}
-
-#[test]
 fn a_team_pressed_into_its_object_deeper_than_the_contact_tolerance_still_cages_it() {
     let resolved = scenario(3);
     let monitor = Monitor::new(&resolved, &[], RunMode::Lockstep);

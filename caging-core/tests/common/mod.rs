@@ -311,6 +311,9 @@ pub struct World {
     /// the object's reference point) turns the object by `spin`·(a × n)·d/ρ². 0: it only
     /// translates.
     pub spin: f64,
+    /// The object does not move (wedged, or too heavy to push): robots pressing on it are
+    /// pushed back out instead.
+    pub pinned: bool,
     clearance: PoseClearance,
 }
 
@@ -330,6 +333,7 @@ impl World {
         Self {
             passive,
             spin: DEFAULT_SPIN,
+            pinned: false,
             object,
             object_pose,
             shape,
@@ -351,10 +355,12 @@ impl World {
 
     /// The object moves only when a robot overlaps it: by the smallest translation that
     /// removes the overlap, and, pushed off its reference point, by a turn that moves the
-    /// contact point along the push too (a few Gauss-Seidel sweeps over the robots).
+    /// contact point along the push too (a few Gauss-Seidel sweeps over the robots). A pinned
+    /// object pushes every robot out instead, as it pushes passive bodies.
     pub fn push(&mut self) {
         let rho2 = self.object.circumradius().powi(2).max(1e-12);
-        for _ in 0..200 {
+        let sweeps = if self.pinned { 0 } else { 200 };
+        for _ in 0..sweeps {
             let mut moved = false;
             for k in 0..self.robots.len() {
                 if self.passive[k] {
@@ -378,7 +384,7 @@ impl World {
             }
         }
         for k in 0..self.robots.len() {
-            if self.passive[k]
+            if (self.passive[k] || self.pinned)
                 && let Some((n, dist, _)) =
                     self.clearance
                         .contact(self.object_pose, self.robots[k], 0.0)
@@ -389,13 +395,28 @@ impl World {
         }
     }
 
+    /// The truth, with bodies the push leaves overlapping the object (by a rounding error, or
+    /// a robot squeezing it against another) taken as touching it: the object is eroded by the
+    /// deepest overlap, which only shrinks C-obstacles (never optimistic) and, unlike eroding
+    /// the bodies as the launcher's monitor does, works for point robots too.
     pub fn caged(&self) -> bool {
-        let rs: Vec<(RobotShape, Pose)> = self
+        let footprints: Vec<Vec<DVec2>> = self
             .robots
             .iter()
-            .map(|&p| (self.shape.clone(), p))
+            .map(|&p| truth::footprint(&self.shape, p))
             .collect();
-        truth::object_caged(&self.object, self.object_pose, &rs)
+        let object_world = self
+            .object
+            .transformed(self.object_pose.position, self.object_pose.theta);
+        let depth = footprints
+            .iter()
+            .map(|f| truth::penetration_depth(f, &object_world))
+            .fold(0.0, f64::max);
+        let eroded = (depth > 0.0)
+            .then(|| ConvexPolygon::new(truth::eroded(self.object.vertices(), depth * 1.01 + 1e-9)))
+            .and_then(Result::ok);
+        let object = eroded.as_ref().unwrap_or(&self.object);
+        truth::object_caged_footprints(object, self.object_pose, &footprints)
     }
 
     pub fn input_for(
