@@ -660,16 +660,23 @@ impl Controller {
     }
 
     /// Differential drive: steer the point L ahead of the axle with velocity u:
-    /// v = u·h, ω = (u·h⊥)/L, both saturated.
-    fn track(&self, u: DVec2, theta: f64) -> Command {
+    /// v = u·h, ω = (u·h⊥)/L, both saturated. In transport (`transporting`) a robot heading
+    /// more than 120° away from u steers the point L behind its axle instead, ω = −(u·h⊥)/L,
+    /// and drives backwards: tracking the point ahead is unstable there, so the robot would
+    /// turn through up to 180° and swing its axle up to 2L sideways out of the formation that
+    /// eq. 6 moves in parallel (Proposition 4), opening its pairs. The switch at 120° repels
+    /// under both laws, so it does not chatter.
+    fn track(&self, u: DVec2, theta: f64, transporting: bool) -> Command {
         match self.kinematics {
             Kinematics::Holonomic => Command::Velocity(saturate(u, self.config.max_speed)),
             Kinematics::DifferentialDrive => {
                 let h = DVec2::from_angle(theta);
                 let c = &self.config;
                 let v = u.dot(h).clamp(-c.max_speed, c.max_speed);
-                let omega =
-                    (u.dot(h.perp()) / c.lookahead).clamp(-c.max_turn_rate, c.max_turn_rate);
+                let behind = transporting && u.dot(h) < -0.5 * u.length();
+                let steer = if behind { -1.0 } else { 1.0 };
+                let omega = (steer * u.dot(h.perp()) / c.lookahead)
+                    .clamp(-c.max_turn_rate, c.max_turn_rate);
                 Command::Unicycle { v, omega }
             }
         }
@@ -901,7 +908,9 @@ impl Controller {
         out.command = if u == DVec2::ZERO {
             self.zero_command()
         } else {
-            self.track(u, input.own.theta)
+            let transporting =
+                mode == Mode::GoToGoal || (mode == Mode::MaintainClosure && input.team_closed);
+            self.track(u, input.own.theta, transporting)
         };
         out.closure = report;
         out.g_left = gl;

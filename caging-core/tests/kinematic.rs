@@ -438,10 +438,11 @@ fn end_to_end_holonomic() {
 
 #[test]
 fn end_to_end_differential_drive() {
-    // 40 seeds: 34/40 (30/40 while `World::caged` counted a robot squeezing the object by a
-    // rounding error as a broken cage); the first 10 alone once went 8/10 to 5/10. What still
-    // fails is the cage opening in transport: a unicycle's axle moves along its heading, not
-    // with u, so a pair does not move in parallel as Proposition 4 assumes.
+    // 40 seeds: 35/40 (34/40 before unicycles drove backwards in transport, 30/40 while
+    // `World::caged` counted a robot squeezing the object by a rounding error as a broken
+    // cage); the first 10 alone once went 8/10 to 5/10. What still fails is mostly the cage
+    // opening in transport: a unicycle's axle moves along its heading, not with u, so a pair
+    // does not move quite in parallel as Proposition 4 assumes.
     let (ok, trials) = sweep(
         "end-to-end differential drive",
         5000..5040,
@@ -646,4 +647,66 @@ fn a_team_whose_object_stalls_in_transport_keeps_it_caged() {
             "{kin:?}: the cage opened while the object was stalled"
         );
     }
+}
+
+/// In transport a unicycle heading against u drives backwards and turns back towards that
+/// heading, instead of turning through 180° (tracking the point ahead is unstable backwards,
+/// and the turn swings the axle up to 2L out of the formation: kinematic seed 5002 broke its
+/// cage so). Ahead of the formation and outside transport it tracks the point ahead as before.
+#[test]
+fn a_unicycle_heading_against_the_goal_in_transport_drives_backwards_without_turning_round() {
+    let object = ConvexPolygon::regular(6, 0.3).unwrap();
+    let goal = DVec2::new(2.0, 0.0);
+    // The band reaches below the G of the evenly spaced ring (-0.17 m), so no jamming guard
+    // holds the team in eq. 4 and it goes straight to eq. 6.
+    let config = ControllerConfig {
+        delta2: -0.25,
+        ..scenario_config(goal)
+    };
+    let mut ctl = Controller::new(
+        config,
+        &object,
+        RobotShape::Disc { radius: 0.08 },
+        Kinematics::DifferentialDrive,
+    )
+    .unwrap();
+    let n = 6;
+    let estimate = ObjectEstimate {
+        position: DVec2::ZERO,
+        theta: 0.0,
+        delta: 0.0,
+    };
+    let mut input = ControlInput::evenly_spaced(n, ctl.slot_radius(n), estimate);
+    for _ in 0..10 {
+        if ctl.step(&input).mode == Mode::GoToGoal {
+            break;
+        }
+    }
+    assert_eq!(
+        ctl.mode(),
+        Mode::GoToGoal,
+        "the closed team must be transporting"
+    );
+    // The goal is along +x: u points at bearing 0.
+    let command = |ctl: &mut Controller, input: &mut ControlInput, theta: f64| {
+        input.own.theta = theta;
+        input.teammates[0].theta = theta;
+        let out = ctl.step(input);
+        assert_eq!(out.mode, Mode::GoToGoal);
+        match out.command {
+            Command::Unicycle { v, omega } => (v, omega),
+            other => panic!("a unicycle got {other:?}"),
+        }
+    };
+    let (v, omega) = command(&mut ctl, &mut input, std::f64::consts::PI + 0.1);
+    assert!(v < 0.0, "backwards: v = {v}");
+    assert!(
+        omega < 0.0,
+        "turning back towards heading π, not away: ω = {omega}"
+    );
+    let (v, omega) = command(&mut ctl, &mut input, 0.1);
+    assert!(
+        v > 0.0 && omega < 0.0,
+        "forwards towards heading 0: v = {v}, ω = {omega}"
+    );
 }
