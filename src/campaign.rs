@@ -14,6 +14,7 @@ use caging_runtime::shutdown;
 use serde::{Deserialize, Serialize};
 
 use crate::exit_code::{INTERNAL, RUN_FAILED, SUCCESS, USAGE};
+use crate::outputs::{FolderLock, LOCK_FILE};
 use crate::report::{ProcessEntry, RunMode};
 use crate::soak::{ChildEnd, LauncherChild, hang_limit, leftovers};
 use generate::{Distribution, Draw, Fixups, TrialParams};
@@ -226,10 +227,13 @@ pub fn main(args: CampaignArgs) -> u8 {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from(format!("runs/campaign-{}-{}", args.seed, args.trials)));
-    if let Err(e) = prepare_folder(&out) {
-        eprintln!("caging campaign: {e}");
-        return USAGE;
-    }
+    let _folder = match prepare_folder(&out) {
+        Ok(lock) => lock,
+        Err(e) => {
+            eprintln!("caging campaign: {e}");
+            return USAGE;
+        }
+    };
     if let Err(e) = shutdown::install_termination_handler() {
         eprintln!("caging campaign: cannot install the signal handler: {e}");
         return INTERNAL;
@@ -249,12 +253,15 @@ pub fn main(args: CampaignArgs) -> u8 {
     }
 }
 
-fn prepare_folder(out: &Path) -> Result<(), String> {
-    if out.exists() {
+/// Holds the campaign folder (two campaigns given one folder would overwrite each other's
+/// trials) and makes its parts; refuses a folder that holds anything but its lock.
+fn prepare_folder(out: &Path) -> Result<FolderLock, String> {
+    let lock = FolderLock::acquire(out).map_err(|e| format!("{:#}", anyhow::Error::new(e)))?;
+    {
         let empty = std::fs::read_dir(out)
             .map_err(|e| format!("cannot read the campaign folder {}: {e}", out.display()))?
-            .next()
-            .is_none();
+            .filter_map(Result::ok)
+            .all(|entry| entry.file_name() == LOCK_FILE);
         if !empty {
             return Err(format!(
                 "the campaign folder {} exists and is not empty: give a new --out or remove it",
@@ -266,7 +273,7 @@ fn prepare_folder(out: &Path) -> Result<(), String> {
         std::fs::create_dir_all(out.join(sub))
             .map_err(|e| format!("cannot create {}: {e}", out.join(sub).display()))?;
     }
-    Ok(())
+    Ok(lock)
 }
 
 /// The TOML a trial is written as: the scenario with its `[controller]` table left out, so

@@ -42,7 +42,7 @@ pub fn run_part(options: &crate::run::RunOptions, role: &HostRole) -> anyhow::Re
     use caging_runtime::{RunNamespace, liveliness, shutdown};
     crate::run::preflight(options)?;
     let namespace = RunNamespace::new(&role.run_id)?;
-    crate::run::prepare_folder(&options.out, &options.resolved)?;
+    let _folder = crate::run::prepare_folder(&options.out, &options.resolved)?;
     let launcher = std::env::current_exe()?;
     let plan = crate::group::GroupPlan {
         launcher,

@@ -404,14 +404,16 @@ fn run_command(args: RunArgs, log_filter: String) -> u8 {
         live: args.live,
     };
     let result = match part {
-        Some(role) => caging::hosts::run_part(&options, &role).map_err(RunError::from),
+        // A folder refused on this host is a usage error here too, not the launcher's failure.
+        Some(role) => caging::hosts::run_part(&options, &role)
+            .map_err(|e| e.downcast::<RunError>().unwrap_or_else(RunError::from)),
         None => run(options),
     };
     match result {
         Ok(code) => code as u8,
         Err(e) => {
             let code = match e {
-                RunError::RunFolder { .. } => USAGE,
+                RunError::RunFolder { .. } | RunError::FolderInUse(_) => USAGE,
                 RunError::Internal(_) => INTERNAL,
             };
             eprintln!("caging run: {:#}", anyhow::Error::new(e));

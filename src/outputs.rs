@@ -1,12 +1,93 @@
 //! What a run leaves in its folder besides the logs and the recording: report.json, trace.csv
 //! and the plots (docs/architecture.md, section 6), and the summary printed at the end. `caging
-//! run` and `caging report` both write and print them through here.
+//! run` and `caging report` both write and print them through here, and the lock that keeps
+//! two commands out of one output folder.
 
-use std::path::Path;
+use std::io::{Read, Seek, Write};
+use std::path::{Path, PathBuf};
 
 use caging_runtime::ResolvedScenario;
 
 use crate::report::{ClosureStats, Report, TraceRow, write_trace};
+
+/// The lock file in an output folder (hidden: it is not one of the run's outputs).
+pub const LOCK_FILE: &str = ".caging-lock";
+
+/// An output folder held by one command (`caging run`, `soak`, `campaign`) for as long as
+/// this value lives: an exclusive lock on its [`LOCK_FILE`], which the kernel also drops when
+/// the process dies, so a crashed command leaves no stale lock. Two commands given the same
+/// folder would otherwise overwrite each other's files (a soak clears each trial's folder
+/// before it runs), and a trial would fail for no reason of its own.
+#[derive(Debug)]
+pub struct FolderLock {
+    _file: std::fs::File,
+}
+
+/// Why an output folder cannot be held.
+#[derive(Debug, thiserror::Error)]
+pub enum FolderLockError {
+    /// The folder or its lock file cannot be made.
+    #[error("cannot create the output folder {path}")]
+    Create {
+        /// The folder.
+        path: PathBuf,
+        /// What the file system said.
+        #[source]
+        source: std::io::Error,
+    },
+    /// Another command holds the folder.
+    #[error(
+        "the output folder {path} is in use by another caging command{holder}: wait for it to \
+         end, or give another --out"
+    )]
+    InUse {
+        /// The folder.
+        path: PathBuf,
+        /// " (pid N)" when the holder wrote its pid, else empty.
+        holder: String,
+    },
+}
+
+impl FolderLock {
+    /// Makes `folder` if it is missing and takes its lock without waiting; refuses when
+    /// another process holds it, naming that process.
+    pub fn acquire(folder: &Path) -> Result<Self, FolderLockError> {
+        let create = |source| FolderLockError::Create {
+            path: folder.to_path_buf(),
+            source,
+        };
+        std::fs::create_dir_all(folder).map_err(create)?;
+        let mut file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(folder.join(LOCK_FILE))
+            .map_err(create)?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                let mut pid = String::new();
+                let _ = file.read_to_string(&mut pid);
+                let pid = pid.trim();
+                return Err(FolderLockError::InUse {
+                    path: folder.to_path_buf(),
+                    holder: if pid.is_empty() {
+                        String::new()
+                    } else {
+                        format!(" (pid {pid})")
+                    },
+                });
+            }
+            Err(std::fs::TryLockError::Error(e)) => return Err(create(e)),
+        }
+        // Who holds it, for the message a second command prints.
+        let _ = file.set_len(0);
+        let _ = file.rewind();
+        let _ = write!(file, "{}", std::process::id());
+        Ok(Self { _file: file })
+    }
+}
 
 /// Writes report.json, trace.csv and the plots into `out`.
 pub fn write_outputs(
@@ -103,6 +184,26 @@ fn se2_checks_line(c: &ClosureStats) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_held_folder_is_refused_with_its_holder_and_free_again_once_dropped() {
+        let folder = std::env::temp_dir().join(format!("caging-lock-test-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&folder);
+        let held = FolderLock::acquire(&folder).unwrap();
+        // A second open file description conflicts with the first even in one process.
+        let refused = FolderLock::acquire(&folder).unwrap_err();
+        let message = refused.to_string();
+        assert!(
+            message.contains("is in use by another caging command")
+                && message.contains(&format!("(pid {})", std::process::id())),
+            "{message}"
+        );
+        drop(held);
+        let again = FolderLock::acquire(&folder);
+        assert!(again.is_ok(), "{again:?}");
+        drop(again);
+        std::fs::remove_dir_all(&folder).unwrap();
+    }
 
     #[test]
     fn the_se2_line_counts_checked_skipped_and_escaped_ticks() {

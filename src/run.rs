@@ -22,7 +22,7 @@ use crate::group::{GroupPlan, agent_stats_path, running_agents, world_sim_stats_
 use crate::monitor::{Monitor, monitor_every};
 use crate::observation::{Look, Observation, RunEnd};
 use crate::outcome::{InfraDeath, ProgressGuard, RunFacts, StuckWatch, decide};
-use crate::outputs::{print_summary, write_outputs};
+use crate::outputs::{FolderLock, FolderLockError, print_summary, write_outputs};
 use crate::placement::HostRole;
 use crate::recording::{Recorder, RecordingSetup};
 use crate::report::{CPU_FILE, CpuTable, Outcome, ProcessCpuRow, ProcessEntry, Report, RunMode};
@@ -61,6 +61,9 @@ pub enum RunError {
         #[source]
         source: std::io::Error,
     },
+    /// Nothing started: another command is writing into the run folder.
+    #[error(transparent)]
+    FolderInUse(#[from] crate::outputs::FolderLockError),
     /// The launcher itself failed.
     #[error(transparent)]
     Internal(#[from] anyhow::Error),
@@ -80,7 +83,7 @@ pub fn preflight(options: &RunOptions) -> Result<(), RunError> {
 /// (0, 1). Another host's part is [`crate::hosts::run_part`].
 pub fn run(options: RunOptions) -> Result<i32, RunError> {
     preflight(&options)?;
-    prepare_folder(&options.out, &options.resolved)?;
+    let _folder = prepare_folder(&options.out, &options.resolved)?;
     let mut live = Live::start(&options)?;
     let (outcome, reason) = loop {
         if let Some(end) = live.turn()? {
@@ -97,15 +100,24 @@ pub fn run(options: RunOptions) -> Result<i32, RunError> {
     Ok(report.exit_code)
 }
 
-/// Makes the run folder with its `logs/` and `agents/` and writes the resolved scenario.
-pub(crate) fn prepare_folder(out: &Path, resolved: &ResolvedScenario) -> Result<(), RunError> {
+/// Makes the run folder with its `logs/` and `agents/` and writes the resolved scenario; the
+/// folder is the run's while the returned lock lives.
+pub(crate) fn prepare_folder(
+    out: &Path,
+    resolved: &ResolvedScenario,
+) -> Result<FolderLock, RunError> {
     let folder_error = |source| RunError::RunFolder {
         path: out.to_path_buf(),
         source,
     };
+    let lock = FolderLock::acquire(out).map_err(|e| match e {
+        FolderLockError::Create { source, .. } => folder_error(source),
+        in_use => RunError::FolderInUse(in_use),
+    })?;
     std::fs::create_dir_all(out.join("logs")).map_err(folder_error)?;
     std::fs::create_dir_all(out.join("agents")).map_err(folder_error)?;
-    std::fs::write(out.join("scenario.toml"), resolved.scenario.to_toml()).map_err(folder_error)
+    std::fs::write(out.join("scenario.toml"), resolved.scenario.to_toml()).map_err(folder_error)?;
+    Ok(lock)
 }
 
 /// The launcher's subscribers (fields drop in this order, the node last).

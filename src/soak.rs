@@ -277,7 +277,7 @@ pub fn run(args: SoakArgs) -> anyhow::Result<i32> {
             args.kills
         );
     }
-    std::fs::create_dir_all(&args.out)?;
+    let _folder = crate::outputs::FolderLock::acquire(&args.out)?;
     let exe = std::env::current_exe()?;
     let mut runs = Vec::new();
     for seed in 1..=args.trials {

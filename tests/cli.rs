@@ -299,3 +299,43 @@ fn a_run_folder_that_cannot_be_made_is_a_usage_error_and_nothing_starts() {
     );
     assert!(!stderr.contains("started"), "{stderr}");
 }
+
+#[test]
+fn an_output_folder_in_use_is_refused_for_run_soak_and_campaign() {
+    let dir = out_dir("folder-in-use");
+    let held = caging::outputs::FolderLock::acquire(&dir).unwrap();
+    let folder = dir.to_str().unwrap();
+    let pentagon = scenario("pentagon-5.toml");
+    let holder = format!(
+        "the output folder {folder} is in use by another caging command (pid {})",
+        std::process::id()
+    );
+    for args in [
+        vec!["run", "--mode", "lockstep", "--out", folder],
+        vec![
+            "soak",
+            "--scenario",
+            pentagon.to_str().unwrap(),
+            "--trials",
+            "1",
+            "--mode",
+            "lockstep",
+            "--out",
+            folder,
+        ],
+        vec!["campaign", "--random", "1", "--seed", "1", "--out", folder],
+    ] {
+        let out = run_caging(&args, Duration::from_secs(30));
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(&holder), "{args:?}: {stderr}");
+    }
+    // Nothing was written beside the lock: the holder's files are as it left them.
+    let entries: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(entries, [caging::outputs::LOCK_FILE], "{entries:?}");
+    drop(held);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
