@@ -257,17 +257,15 @@ pub fn main(args: CampaignArgs) -> u8 {
 /// trials) and makes its parts; refuses a folder that holds anything but its lock.
 fn prepare_folder(out: &Path) -> Result<FolderLock, String> {
     let lock = FolderLock::acquire(out).map_err(|e| format!("{:#}", anyhow::Error::new(e)))?;
-    {
-        let empty = std::fs::read_dir(out)
-            .map_err(|e| format!("cannot read the campaign folder {}: {e}", out.display()))?
-            .filter_map(Result::ok)
-            .all(|entry| entry.file_name() == LOCK_FILE);
-        if !empty {
-            return Err(format!(
-                "the campaign folder {} exists and is not empty: give a new --out or remove it",
-                out.display()
-            ));
-        }
+    let empty = std::fs::read_dir(out)
+        .map_err(|e| format!("cannot read the campaign folder {}: {e}", out.display()))?
+        .filter_map(Result::ok)
+        .all(|entry| entry.file_name() == LOCK_FILE);
+    if !empty {
+        return Err(format!(
+            "the campaign folder {} exists and is not empty: give a new --out or remove it",
+            out.display()
+        ));
     }
     for sub in ["scenarios", "runs", "logs"] {
         std::fs::create_dir_all(out.join(sub))
