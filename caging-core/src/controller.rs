@@ -23,7 +23,8 @@ pub enum Mode {
     Enclose = 1,
     /// Closure holds: eq. 4, the closure term plus the goal term once the team agrees.
     MaintainClosure = 2,
-    /// Closure holds with both constraints inside the band: eq. 6, the goal term alone.
+    /// Closure holds with neither constraint above the band (inside it, or packed below δ2) and
+    /// the team agrees: eq. 6, the goal term alone.
     GoToGoal = 3,
     /// Stopped: inputs stale or missing, or fewer than three robots in the ring.
     SafeStop = 4,
@@ -852,7 +853,10 @@ impl Controller {
             let stay_done = mode == Mode::Done && !leave_done;
             mode = if at_goal || stay_done {
                 Mode::Done
-            } else if cl == 0 && cr == 0 && input.team_closed {
+            } else if cl <= 0 && cr <= 0 && input.team_closed {
+                // A pair packed below δ2 transports too: eq. 6 moves the formation in
+                // parallel, so it squeezes nothing, while eq. 4's jamming terms would hold the
+                // robots behind the object back as those ahead drive on, stretching the ring.
                 Mode::GoToGoal
             } else {
                 Mode::MaintainClosure

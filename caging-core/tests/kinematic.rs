@@ -649,34 +649,64 @@ fn a_team_whose_object_stalls_in_transport_keeps_it_caged() {
     }
 }
 
-/// In transport a unicycle heading against u drives backwards and turns back towards that
-/// heading, instead of turning through 180° (tracking the point ahead is unstable backwards,
-/// and the turn swings the axle up to 2L out of the formation: kinematic seed 5002 broke its
-/// cage so). Ahead of the formation and outside transport it tracks the point ahead as before.
-#[test]
-fn a_unicycle_heading_against_the_goal_in_transport_drives_backwards_without_turning_round() {
+/// Robot 0's controller and input in a ring of six discs (radius 0.08 m) evenly spaced on its
+/// slot circle about a hexagon of circumradius 0.3 m at the origin, every teammate claiming:
+/// the ring reads G = −0.17 m, below the kinematic tests' δ2.
+fn closed_hexagon_ring(config: ControllerConfig, kin: Kinematics) -> (Controller, ControlInput) {
     let object = ConvexPolygon::regular(6, 0.3).unwrap();
-    let goal = DVec2::new(2.0, 0.0);
-    // The band reaches below the G of the evenly spaced ring (-0.17 m), so no jamming guard
-    // holds the team in eq. 4 and it goes straight to eq. 6.
-    let config = ControllerConfig {
-        delta2: -0.25,
-        ..scenario_config(goal)
-    };
-    let mut ctl = Controller::new(
-        config,
-        &object,
-        RobotShape::Disc { radius: 0.08 },
-        Kinematics::DifferentialDrive,
-    )
-    .unwrap();
+    let ctl = Controller::new(config, &object, RobotShape::Disc { radius: 0.08 }, kin).unwrap();
     let n = 6;
     let estimate = ObjectEstimate {
         position: DVec2::ZERO,
         theta: 0.0,
         delta: 0.0,
     };
-    let mut input = ControlInput::evenly_spaced(n, ctl.slot_radius(n), estimate);
+    let input = ControlInput::evenly_spaced(n, ctl.slot_radius(n), estimate);
+    (ctl, input)
+}
+
+/// A closed team whose pairs overlap more deeply than δ2 (packed behind an object it pushes, or
+/// about a small one) transports in parallel (eq. 6): holding such a robot in eq. 4, where its
+/// jamming terms push it apart from its neighbours, slows the robots behind the object while those
+/// ahead drive on, and the ring stretches into a lobe that cannot claim (campaign seed 2030
+/// trial 36: the object never moved while the robots ahead of it drove on, 3.5 m away from it).
+#[test]
+fn a_closed_team_packed_below_delta2_transports_in_parallel() {
+    let config = scenario_config(DVec2::new(2.0, 0.0));
+    let (mut ctl, input) = closed_hexagon_ring(config, Kinematics::Holonomic);
+    let mut out = ctl.step(&input);
+    for _ in 0..10 {
+        out = ctl.step(&input);
+    }
+    assert!(
+        out.g_left < config.delta2 && out.g_right < config.delta2,
+        "the ring must be packed below delta2 = {}: G = {}, {}",
+        config.delta2,
+        out.g_left,
+        out.g_right
+    );
+    assert_eq!(
+        out.mode,
+        Mode::GoToGoal,
+        "the closed team must be transporting"
+    );
+    // Eq. 6: every robot moves at k2·u_T, u_T the unit direction to the goal (beyond 0.5 m).
+    let expected = DVec2::X * config.k2;
+    assert!(
+        (out.desired_velocity - expected).length() < 1e-12,
+        "u = {} against k2 u_T = {expected}",
+        out.desired_velocity
+    );
+}
+
+/// In transport a unicycle heading against u drives backwards and turns back towards that
+/// heading, instead of turning through 180° (tracking the point ahead is unstable backwards,
+/// and the turn swings the axle up to 2L out of the formation: kinematic seed 5002 broke its
+/// cage so). Ahead of the formation and outside transport it tracks the point ahead as before.
+#[test]
+fn a_unicycle_heading_against_the_goal_in_transport_drives_backwards_without_turning_round() {
+    let config = scenario_config(DVec2::new(2.0, 0.0));
+    let (mut ctl, mut input) = closed_hexagon_ring(config, Kinematics::DifferentialDrive);
     for _ in 0..10 {
         if ctl.step(&input).mode == Mode::GoToGoal {
             break;
