@@ -3,7 +3,6 @@
 
 mod common;
 
-use caging_core::Mode;
 use caging_runtime::OverrunAction;
 use common::*;
 
@@ -124,7 +123,7 @@ fn a_dead_teammate_keeps_its_body_in_the_cage_until_the_timeout() {
     let lost_at = rig.now_ns;
     assert_eq!(out.status.alive_view[3], 0);
     assert!(rig.agent.holds_lost_body(3));
-    assert_ne!(out.mode, Mode::MaintainClosure, "this ring never closes");
+    assert!(!out.mode.claims_closure(), "this ring never closes");
 
     // The ring never re-closes here, so the body is released at the timeout, not before.
     let timeout_ns = robot_agent::LOST_TIMEOUT_NS;
@@ -165,7 +164,9 @@ fn a_lost_body_is_released_once_the_living_robots_have_re_closed_for_the_hold_ti
     let resolved = shipped("pentagon-5");
     let mut rig = Rig::new(&resolved, 0.44);
     rig.claiming = vec![true; rig.robots];
-    while rig.cycle().mode != Mode::MaintainClosure {
+    // Closed: in MaintainClosure, or in GoToGoal once every teammate claims too (this tight
+    // ring is packed below δ2, which no longer holds a closed robot in eq. 4).
+    while !rig.cycle().mode.claims_closure() {
         assert!(rig.now_ns < 10_000 * MS, "the tight ring never closed");
     }
     rig.run(10);
