@@ -19,11 +19,12 @@ use glam::DVec2;
 use crate::exit_code;
 use crate::faults::{FaultKind, FaultSpec};
 use crate::observation::{Look, Observation, RunEnd};
+use crate::outcome::WidestPair;
 use se2_worker::{Se2Due, Se2Worker};
 
 use crate::report::{
-    AgentEntry, AssumptionBreaches, ClosureStats, FaultRecord, LatencyStats, Outcome, Report,
-    RunMode, Se2Resolution, TraceRobot, TraceRow,
+    AgentEntry, AssumptionBreaches, ClosureStats, FaultRecord, LatencyStats, Opening, Outcome,
+    Report, RunMode, Se2Resolution, TraceRobot, TraceRow,
 };
 
 /// Truth is monitored, and the trace written, on every this-many-th physics tick at most
@@ -118,6 +119,8 @@ pub struct Monitor {
     last_omega_tick: Option<u64>,
     unexcused_uncaged: u64,
     uncaged_since_s: Option<f64>,
+    /// The current unexcused uncaged stretch has its opening noted.
+    opening_noted: bool,
     latest_world: Option<WorldState>,
     time_to_goal: Option<f64>,
     faults: Vec<FaultState>,
@@ -210,6 +213,7 @@ impl Monitor {
             last_omega_tick: None,
             unexcused_uncaged: 0,
             uncaged_since_s: None,
+            opening_noted: false,
             latest_world: None,
             time_to_goal: None,
             faults: faults
@@ -495,6 +499,17 @@ impl Monitor {
                 self.uncaged_since_s = Some(t);
             }
         }
+        if since_first && !caged && !excused && !self.opening_noted {
+            self.opening_noted = true;
+            let opening = self.opening(t, running);
+            self.closure
+                .first_opening
+                .get_or_insert_with(|| opening.clone());
+            self.closure.last_opening = Some(opening);
+        }
+        if caged {
+            self.opening_noted = false;
+        }
         self.follow_faults(w, caged, team_claims);
         self.trace.push(self.trace_row(w, t, caged));
         if se2_due {
@@ -508,6 +523,23 @@ impl Monitor {
         }
         if w.object_at_goal == 1 && self.time_to_goal.is_none() {
             self.time_to_goal = Some(t);
+        }
+    }
+
+    /// The agents' view at a tick the object became uncaged at sim time `t`.
+    fn opening(&self, t: f64, running: &[bool]) -> Opening {
+        let name = |i: usize| format!("robot-{i}");
+        let not_claiming = (0..self.n)
+            .filter(|&i| running.get(i).copied().unwrap_or(false))
+            .filter(|&i| self.statuses[i].is_none_or(|s| s.closure_claimed != 1))
+            .map(name)
+            .collect();
+        let widest = WidestPair::of(&self.statuses, running);
+        Opening {
+            t_s: t,
+            not_claiming,
+            widest_pair: widest.map(|w| format!("{}/{}", name(w.robot), name(w.neighbour))),
+            widest_g_m: widest.map(|w| w.g),
         }
     }
 
@@ -683,13 +715,23 @@ impl Monitor {
         } else {
             exit_code::RUN_FAILED
         };
-        let reason = if end.outcome == Outcome::GoalReached && !closure_held {
-            format!(
-                "{}, but closure was not held throughout ({} uncaged ticks, {} soundness violations)",
-                end.reason, self.unexcused_uncaged, closure.soundness_violations
-            )
-        } else {
-            end.reason.clone()
+        let delta1 = resolved.controller_config().delta1;
+        let reason = match (&closure.first_opening, &closure.last_opening) {
+            (first, _) if end.outcome == Outcome::GoalReached && !closure_held => format!(
+                "{}, but closure was not held throughout ({} uncaged ticks, {} soundness \
+                 violations){}",
+                end.reason,
+                self.unexcused_uncaged,
+                closure.soundness_violations,
+                first.as_ref().map_or(String::new(), |o| format!(
+                    "; first uncaged {}",
+                    o.describe(delta1)
+                ))
+            ),
+            (_, Some(last)) if end.outcome == Outcome::ClosureLost => {
+                format!("{}; it opened {}", end.reason, last.describe(delta1))
+            }
+            _ => end.reason.clone(),
         };
         Ok(Report {
             outcome: end.outcome,

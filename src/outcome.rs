@@ -163,6 +163,37 @@ pub struct WidestPair {
     pub g: f64,
 }
 
+impl WidestPair {
+    /// The widest pair the running agents' newest statuses report, if any tests a pair (a
+    /// robot without a ring, in SafeStop or with invalid inputs, tests none).
+    pub fn of(statuses: &[Option<AgentStatus>], running: &[bool]) -> Option<Self> {
+        let mut widest: Option<Self> = None;
+        for (i, status) in statuses.iter().enumerate() {
+            let Some(s) = status else { continue };
+            if !running.get(i).copied().unwrap_or(false)
+                || s.inputs_valid != 1
+                || s.mode == Mode::SafeStop as u8
+            {
+                continue;
+            }
+            for (margin, neighbour) in [
+                (s.margin_left, s.left_neighbour),
+                (s.margin_right, s.right_neighbour),
+            ] {
+                let g = -margin;
+                if neighbour >= 0 && g.is_finite() && widest.is_none_or(|w| g > w.g) {
+                    widest = Some(Self {
+                        robot: i,
+                        neighbour: neighbour as usize,
+                        g,
+                    });
+                }
+            }
+        }
+        widest
+    }
+}
+
 /// Ends a run that has stopped getting anywhere, from what the launcher sees: the agents'
 /// statuses and the object's distance to the goal. Progress is either of two measures
 /// reaching a new low by at least the hysteresis (twice one frame's pair noise, so noise
@@ -245,7 +276,7 @@ impl StuckWatch {
             self.best_goal_m = f64::INFINITY;
             self.since_s = now_s;
         }
-        let mut widest: Option<WidestPair> = None;
+        let widest = WidestPair::of(statuses, running);
         let mut least_winding: Option<(usize, f64)> = None;
         let mut claims = agents > 0;
         for (i, status) in statuses.iter().enumerate() {
@@ -265,19 +296,6 @@ impl StuckWatch {
                 && least_winding.is_none_or(|(_, m)| s.winding_margin < m)
             {
                 least_winding = Some((i, s.winding_margin));
-            }
-            for (margin, neighbour) in [
-                (s.margin_left, s.left_neighbour),
-                (s.margin_right, s.right_neighbour),
-            ] {
-                let g = -margin;
-                if neighbour >= 0 && g.is_finite() && widest.is_none_or(|w| g > w.g) {
-                    widest = Some(WidestPair {
-                        robot: i,
-                        neighbour: neighbour as usize,
-                        g,
-                    });
-                }
             }
         }
         self.goal_m = goal_distance_m;

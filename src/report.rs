@@ -118,6 +118,49 @@ pub struct ClosureStats {
     /// Sim times (s) of the first few of them.
     #[serde(default)]
     pub se2_escape_times_s: Vec<f64>,
+    /// The first time, after first closure and before the goal, the truth monitor found the
+    /// object uncaged (a removed body's stretch excused), and what the agents read then.
+    #[serde(default)]
+    pub first_opening: Option<Opening>,
+    /// The start of the last such uncaged stretch: the one a `closure_lost` run ended in.
+    #[serde(default)]
+    pub last_opening: Option<Opening>,
+}
+
+/// A tick on which the object became uncaged, with the agents' view of it: who had stopped
+/// claiming, and which ring pair read widest.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Opening {
+    /// Sim time (s).
+    pub t_s: f64,
+    /// Running robots whose newest status did not claim closure (every robot claiming: a
+    /// soundness violation).
+    pub not_claiming: Vec<String>,
+    /// The widest ring pair in the agents' statuses, `robot-i/robot-j` (None: no agent tested
+    /// a pair).
+    pub widest_pair: Option<String>,
+    /// Its G (m) as robot i read it; it claims the pair at G ≤ δ1.
+    pub widest_g_m: Option<f64>,
+}
+
+impl Opening {
+    /// "at 5.67 s, robot-1 and robot-2 not claiming, the widest pair robot-1/robot-2 reading
+    /// G = -0.010 m (claim threshold delta1 = -0.017 m)".
+    pub fn describe(&self, delta1: f64) -> String {
+        let claims = match self.not_claiming.as_slice() {
+            [] => "every robot claiming".to_string(),
+            [one] => format!("{one} not claiming"),
+            [init @ .., last] => format!("{} and {last} not claiming", init.join(", ")),
+        };
+        let pair = match (&self.widest_pair, self.widest_g_m) {
+            (Some(pair), Some(g)) => format!(
+                ", the widest pair {pair} reading G = {g:.3} m (claim threshold delta1 = \
+                 {delta1:.3} m)"
+            ),
+            _ => String::new(),
+        };
+        format!("at {:.2} s, {claims}{pair}", self.t_s)
+    }
 }
 
 /// Resolution of the SE(2) truth check: K orientation slices of width w, each C-obstacle
@@ -340,6 +383,29 @@ pub fn write_trace(path: &Path, robots: usize, rows: &[TraceRow]) -> anyhow::Res
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_opening_names_every_robot_not_claiming_and_the_widest_pair() {
+        let opening = |names: &[&str], pair: Option<(&str, f64)>| Opening {
+            t_s: 5.674,
+            not_claiming: names.iter().map(|n| n.to_string()).collect(),
+            widest_pair: pair.map(|(p, _)| p.to_string()),
+            widest_g_m: pair.map(|(_, g)| g),
+        };
+        assert_eq!(
+            opening(
+                &["robot-1", "robot-2", "robot-4"],
+                Some(("robot-1/robot-2", -0.0103))
+            )
+            .describe(-0.0167),
+            "at 5.67 s, robot-1, robot-2 and robot-4 not claiming, the widest pair \
+             robot-1/robot-2 reading G = -0.010 m (claim threshold delta1 = -0.017 m)"
+        );
+        assert_eq!(
+            opening(&[], None).describe(-0.0167),
+            "at 5.67 s, every robot claiming"
+        );
+    }
 
     #[test]
     fn an_outcome_prints_as_report_json_names_it() {

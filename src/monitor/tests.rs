@@ -568,3 +568,92 @@ fn a_pressed_robot_does_not_close_a_gap_elsewhere() {
         &bodies
     ));
 }
+
+/// The report says when the object first came uncaged after closure and what the agents read
+/// then: who had stopped claiming and which pair read widest; a later stretch is the last.
+#[test]
+fn an_uncaged_stretch_after_closure_is_reported_with_who_stopped_claiming_and_the_widest_pair() {
+    let resolved = scenario(3);
+    let mut monitor = Monitor::new(&resolved, &[], RunMode::Lockstep);
+    let all = [true; 3];
+    // Robot `open` reads its right pair at G = -0.001 m and does not claim; the others claim
+    // with every pair at G = -0.05 m.
+    let statuses = |stamp, open: Option<usize>| {
+        (0..3)
+            .map(|i| {
+                let mut s = status(i, 3, stamp, open != Some(i));
+                s.margin_left = 0.05;
+                s.margin_right = if open == Some(i) { 0.001 } else { 0.05 };
+                s
+            })
+            .collect::<Vec<_>>()
+    };
+    look(
+        &mut monitor,
+        world(&resolved, 100, true),
+        &statuses(100, None),
+        &all,
+    );
+    look(
+        &mut monitor,
+        world(&resolved, 110, false),
+        &statuses(110, Some(1)),
+        &all,
+    );
+    look(
+        &mut monitor,
+        world(&resolved, 120, false),
+        &statuses(120, Some(1)),
+        &all,
+    );
+    look(
+        &mut monitor,
+        world(&resolved, 130, true),
+        &statuses(130, None),
+        &all,
+    );
+    look(
+        &mut monitor,
+        world(&resolved, 140, false),
+        &statuses(140, Some(2)),
+        &all,
+    );
+    let first = Opening {
+        t_s: 0.11,
+        not_claiming: vec!["robot-1".to_string()],
+        widest_pair: Some("robot-1/robot-2".to_string()),
+        widest_g_m: Some(-0.001),
+    };
+    let r = report(&monitor, &resolved);
+    assert_eq!(r.closure.soundness_violations, 0);
+    assert_eq!(r.closure.first_opening, Some(first.clone()));
+    let last = r.closure.last_opening.expect("the second stretch");
+    assert_eq!(
+        (last.t_s, last.not_claiming),
+        (0.14, vec!["robot-2".to_string()])
+    );
+    assert_eq!(last.widest_pair.as_deref(), Some("robot-2/robot-0"));
+    // A run that reaches the goal so names the first opening in its reason.
+    let goal = RunEnd {
+        outcome: Outcome::GoalReached,
+        reason: "object reached the goal at t=0.20s".to_string(),
+        ..end(RunMode::Lockstep)
+    };
+    let r = monitor.report(&resolved, &goal, &[], None).unwrap();
+    let delta1 = resolved.controller_config().delta1;
+    assert_eq!(
+        r.reason,
+        format!(
+            "object reached the goal at t=0.20s, but closure was not held throughout (3 \
+             uncaged ticks, 0 soundness violations); first uncaged {}",
+            first.describe(delta1)
+        )
+    );
+    assert!(
+        r.reason.contains(
+            "at 0.11 s, robot-1 not claiming, the widest pair robot-1/robot-2 reading G = -0.001 m"
+        ),
+        "{}",
+        r.reason
+    );
+}
