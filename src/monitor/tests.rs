@@ -588,36 +588,21 @@ fn an_uncaged_stretch_after_closure_is_reported_with_who_stopped_claiming_and_th
             })
             .collect::<Vec<_>>()
     };
-    look(
-        &mut monitor,
-        world(&resolved, 100, true),
-        &statuses(100, None),
-        &all,
-    );
-    look(
-        &mut monitor,
-        world(&resolved, 110, false),
-        &statuses(110, Some(1)),
-        &all,
-    );
-    look(
-        &mut monitor,
-        world(&resolved, 120, false),
-        &statuses(120, Some(1)),
-        &all,
-    );
-    look(
-        &mut monitor,
-        world(&resolved, 130, true),
-        &statuses(130, None),
-        &all,
-    );
-    look(
-        &mut monitor,
-        world(&resolved, 140, false),
-        &statuses(140, Some(2)),
-        &all,
-    );
+    // Caged, then open at 0.11-0.12 s with robot 1 not claiming, caged, open at 0.14 s.
+    for (tick, caged, open) in [
+        (100, true, None),
+        (110, false, Some(1)),
+        (120, false, Some(1)),
+        (130, true, None),
+        (140, false, Some(2)),
+    ] {
+        look(
+            &mut monitor,
+            world(&resolved, tick, caged),
+            &statuses(tick, open),
+            &all,
+        );
+    }
     let first = Opening {
         t_s: 0.11,
         not_claiming: vec!["robot-1".to_string()],
