@@ -10,6 +10,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use anyhow::Context;
 use caging_runtime::shutdown;
 use serde::{Deserialize, Serialize};
 
@@ -57,6 +58,19 @@ pub struct CampaignArgs {
     /// is read: rerunning the trial's TOML in lockstep rebuilds them exactly).
     #[arg(long)]
     pub keep_recordings: bool,
+    /// Only write every trial's scenarios/trial-K.toml and exit, running nothing (to rerun
+    /// one trial alone: `caging run DIR/scenarios/trial-K.toml --mode lockstep`).
+    #[arg(long, conflicts_with_all = ["jobs", "require", "keep_recordings"])]
+    pub scenarios_only: bool,
+}
+
+impl CampaignArgs {
+    fn distribution(&self) -> Distribution {
+        Distribution {
+            robots: self.robots.clone(),
+            time_limit_s: self.time_limit,
+        }
+    }
 }
 
 fn parse_robots(text: &str) -> Result<std::ops::RangeInclusive<usize>, String> {
@@ -227,13 +241,22 @@ pub fn main(args: CampaignArgs) -> u8 {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from(format!("runs/campaign-{}-{}", args.seed, args.trials)));
-    let _folder = match prepare_folder(&out) {
+    let _folder = match prepare_folder(&out, args.scenarios_only) {
         Ok(lock) => lock,
         Err(e) => {
             eprintln!("caging campaign: {e}");
             return USAGE;
         }
     };
+    if args.scenarios_only {
+        return match write_scenarios(&args, &out) {
+            Ok(()) => SUCCESS,
+            Err(e) => {
+                eprintln!("caging campaign: {e:#}");
+                INTERNAL
+            }
+        };
+    }
     if let Err(e) = shutdown::install_termination_handler() {
         eprintln!("caging campaign: cannot install the signal handler: {e}");
         return INTERNAL;
@@ -255,7 +278,7 @@ pub fn main(args: CampaignArgs) -> u8 {
 
 /// Holds the campaign folder (two campaigns given one folder would overwrite each other's
 /// trials) and makes its parts; refuses a folder that holds anything but its lock.
-fn prepare_folder(out: &Path) -> Result<FolderLock, String> {
+fn prepare_folder(out: &Path, scenarios_only: bool) -> Result<FolderLock, String> {
     let lock = FolderLock::acquire(out).map_err(|e| format!("{:#}", anyhow::Error::new(e)))?;
     let empty = std::fs::read_dir(out)
         .map_err(|e| format!("cannot read the campaign folder {}: {e}", out.display()))?
@@ -267,11 +290,34 @@ fn prepare_folder(out: &Path) -> Result<FolderLock, String> {
             out.display()
         ));
     }
-    for sub in ["scenarios", "runs", "logs"] {
+    let subs: &[&str] = if scenarios_only {
+        &["scenarios"]
+    } else {
+        &["scenarios", "runs", "logs"]
+    };
+    for sub in subs {
         std::fs::create_dir_all(out.join(sub))
             .map_err(|e| format!("cannot create {}: {e}", out.join(sub).display()))?;
     }
     Ok(lock)
+}
+
+/// `--scenarios-only`: the campaign's trials as TOML files, drawn exactly as a run draws them.
+fn write_scenarios(args: &CampaignArgs, out: &Path) -> anyhow::Result<()> {
+    let dist = args.distribution();
+    for index in 0..args.trials {
+        write_trial(out, args.seed, index, &dist)?;
+    }
+    let folder = out.join("scenarios");
+    eprintln!(
+        "campaign: wrote {} scenario(s) of seed {} to {} (rerun one: caging run {}/trial-K.toml \
+         --mode lockstep)",
+        args.trials,
+        args.seed,
+        folder.display(),
+        folder.display()
+    );
+    Ok(())
 }
 
 /// The TOML a trial is written as: the scenario with its `[controller]` table left out, so
@@ -302,10 +348,7 @@ struct Running {
 }
 
 fn run(args: &CampaignArgs, out: &Path) -> anyhow::Result<CampaignSummary> {
-    let dist = Distribution {
-        robots: args.robots.clone(),
-        time_limit_s: args.time_limit,
-    };
+    let dist = args.distribution();
     let exe = std::env::current_exe()?;
     let mut results: Vec<TrialResult> = Vec::new();
     let mut interrupted = Vec::new();
@@ -390,6 +433,22 @@ fn trial_name(index: u64) -> String {
     format!("trial-{index:03}")
 }
 
+/// Draws trial `index` and writes it as scenarios/trial-K.toml.
+fn write_trial(
+    out: &Path,
+    seed: u64,
+    index: u64,
+    dist: &Distribution,
+) -> anyhow::Result<(Draw, PathBuf)> {
+    let draw = generate::draw(seed, index, dist)?;
+    let path = out
+        .join("scenarios")
+        .join(format!("{}.toml", trial_name(index)));
+    std::fs::write(&path, scenario_toml(&draw, index, seed))
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok((draw, path))
+}
+
 fn start_trial(
     exe: &Path,
     out: &Path,
@@ -397,10 +456,8 @@ fn start_trial(
     index: u64,
     dist: &Distribution,
 ) -> anyhow::Result<Running> {
-    let draw = generate::draw(seed, index, dist)?;
+    let (draw, toml_path) = write_trial(out, seed, index, dist)?;
     let name = trial_name(index);
-    let toml_path = out.join("scenarios").join(format!("{name}.toml"));
-    std::fs::write(&toml_path, scenario_toml(&draw, index, seed))?;
     let log = std::fs::File::create(out.join("logs").join(format!("{name}.log")))?;
     let run_dir = out.join("runs").join(&name);
     let child = LauncherChild::spawn(
@@ -669,6 +726,7 @@ mod tests {
             time_limit: None,
             require: 0.98,
             keep_recordings: false,
+            scenarios_only: false,
         }
     }
 

@@ -101,8 +101,20 @@ fn bad_campaign_arguments_are_refused_with_the_rule_they_break() {
     let dir = out_dir("campaign-bad");
     std::fs::create_dir_all(&dir).unwrap();
     std::fs::write(dir.join("something"), "").unwrap();
-    let cases: [(&[&str], &str); 5] = [
+    let cases: [(&[&str], &str); 6] = [
         (&["--random", "0", "--seed", "1"], "--random"),
+        (
+            &[
+                "--random",
+                "2",
+                "--seed",
+                "1",
+                "--scenarios-only",
+                "--jobs",
+                "2",
+            ],
+            "cannot be used with",
+        ),
         (
             &["--random", "2", "--seed", "1", "--robots", "2..=5"],
             "3 <= MIN <= MAX <= 64",
@@ -129,6 +141,51 @@ fn bad_campaign_arguments_are_refused_with_the_rule_they_break() {
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
         assert!(stderr.contains(needle), "{args:?}: {stderr}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn scenarios_only_writes_every_trial_as_a_run_would_draw_it_and_starts_nothing() {
+    let dir = out_dir("campaign-scenarios-only");
+    let out = run_caging(
+        &[
+            "campaign",
+            "--random",
+            "4",
+            "--seed",
+            "11",
+            "--robots",
+            "3..=8",
+            "--scenarios-only",
+            "--out",
+            dir.to_str().unwrap(),
+        ],
+        Duration::from_secs(60),
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success(),
+        "campaign --scenarios-only failed: {stderr}"
+    );
+    assert!(stderr.contains("wrote 4 scenario(s)"), "{stderr}");
+    let dist = caging::campaign::generate::Distribution {
+        robots: 3..=8,
+        time_limit_s: None,
+    };
+    for k in 0..4 {
+        let path = dir.join("scenarios").join(format!("trial-{k:03}.toml"));
+        let text = std::fs::read_to_string(&path).expect("every trial is written");
+        let expected = caging::campaign::generate::draw(11, k, &dist).unwrap();
+        let back = caging_runtime::Scenario::from_toml(&text, "test").unwrap();
+        assert_eq!(back, expected.scenario, "trial {k}");
+    }
+    assert!(!dir.join("scenarios").join("trial-004.toml").exists());
+    for ran in ["runs", "logs", "campaign.json"] {
+        assert!(
+            !dir.join(ran).exists(),
+            "{ran} was made: nothing should run"
+        );
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
