@@ -370,6 +370,11 @@ impl CageGeometry {
         }
     }
 
+    /// Whether the robots are polygons (their C-obstacles turn with them), not points or discs.
+    pub fn is_polygonal(&self) -> bool {
+        self.footprint.is_some()
+    }
+
     /// The pair test of robot `own` against neighbour `other` under the orientation interval.
     pub fn pair(&self, own: Pose, other: Pose, object: &ObjectEstimate) -> PairTest {
         let (a, b) = self.virtual_points(own, other);

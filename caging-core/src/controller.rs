@@ -916,12 +916,73 @@ impl Controller {
                 mode == Mode::GoToGoal || (mode == Mode::MaintainClosure && input.team_closed);
             self.track(u, input.own.theta, transporting)
         };
+        out.command =
+            self.turn_closing_pairs(out.command, mode, input, (left, right), (gl, gr), widen);
         out.closure = report;
         out.g_left = gl;
         out.g_right = gr;
         out.coeff_left = cl;
         out.coeff_right = cr;
         out
+    }
+
+    /// Eq. 3 on the heading. A polygonal robot's C-obstacle turns with it, so its heading moves
+    /// its pairs' G, though eq. 3's gradient is in the position only. For the pairs at δ1 or
+    /// above (those eq. 3 pulls in), by the claim's mode:
+    /// - claiming, the robot also turns the way that lowers their G: the point L ahead moves at
+    ///   k1 times G's rate per metre of its arc (L·ω = −k1·(∂G/∂θ)/L), added to the tracking
+    ///   law's turn. Without it a differential-drive team turning to the goal opened its pairs
+    ///   from the claim's edge to the truth's in a few ticks (campaign seed 2029 trial 13);
+    /// - enclosing, a turn that raises the G of such a pair while it still overlaps (G ≤ 0) is
+    ///   held (ω = 0, driving on): a robot dropped back to Enclose about a stalled object turned
+    ///   in place towards u and opened its pair from −0.021 m to 0 in ten steps. Adding the
+    ///   closing turn here too, or holding claimed robots' turns, cost more campaign trials than
+    ///   it saved (docs/architecture.md §4.5).
+    fn turn_closing_pairs(
+        &self,
+        command: Command,
+        mode: Mode,
+        input: &ControlInput,
+        (left, right): (Pose, Pose),
+        (gl, gr): (f64, f64),
+        widen: f64,
+    ) -> Command {
+        let Command::Unicycle { v, omega } = command else {
+            return command;
+        };
+        let c = &self.config;
+        let top = c.delta1 - widen;
+        let acts = mode.claims_closure() || mode == Mode::Enclose;
+        if !acts || !self.geometry.is_polygonal() || gl.max(gr) < top {
+            return command;
+        }
+        // G's rate with the own heading, by a small trial turn.
+        const TURN: f64 = 1e-3;
+        let turned = Pose {
+            theta: input.own.theta + TURN,
+            ..input.own
+        };
+        let mut closing_turn = 0.0;
+        let mut opens_overlap = false;
+        for (g, other) in [(gl, left), (gr, right)] {
+            if g >= top {
+                let rate = (self
+                    .geometry
+                    .pair(turned, other, &input.object)
+                    .constraint
+                    .value
+                    - g)
+                    / TURN;
+                closing_turn -= c.k1 * rate / (c.lookahead * c.lookahead);
+                opens_overlap |= g <= 0.0 && rate * omega > 0.0;
+            }
+        }
+        let omega = match mode {
+            Mode::Enclose if opens_overlap => 0.0,
+            Mode::Enclose => omega,
+            _ => (omega + closing_turn).clamp(-c.max_turn_rate, c.max_turn_rate),
+        };
+        Command::Unicycle { v, omega }
     }
 
     /// The closure terms never push into the object (that would squeeze it between robots and

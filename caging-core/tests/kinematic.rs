@@ -158,10 +158,15 @@ fn run_with_kills(
             cmds.push(o.command);
             if trace && step % 25 == 0 {
                 line += &format!(
-                    " [{k} {} p=({:.2},{:.2}) u=({:.3},{:.3}) gl={:.3} gr={:.3} w={:.2} c={:.3}]",
+                    " [{k} {} p=({:.2},{:.2}) th={:.2} om={:.2} u=({:.3},{:.3}) gl={:.3} gr={:.3} w={:.2} c={:.3}]",
                     &o.mode.as_str()[..3],
                     world.robots[k].position.x,
                     world.robots[k].position.y,
+                    world.robots[k].theta,
+                    match o.command {
+                        Command::Unicycle { omega, .. } => omega,
+                        _ => 0.0,
+                    },
                     o.desired_velocity.x,
                     o.desired_velocity.y,
                     o.g_left,
@@ -626,6 +631,8 @@ fn a_team_whose_object_stalls_in_transport_keeps_it_caged() {
         let mut world = World::new(object, Pose::new(DVec2::ZERO, 0.0), shape, starts);
         world.pinned = true;
         let dt = 0.04;
+        let geometry = probe.geometry().clone();
+        let mut worst = f64::NEG_INFINITY;
         let out = run_with_kills(
             scenario_config(goal),
             world,
@@ -634,10 +641,10 @@ fn a_team_whose_object_stalls_in_transport_keeps_it_caged() {
             (20.0 / dt) as usize,
             dt,
             &[],
-            |_, _| {},
+            |w, _| worst = worst.max(worst_pair_g(&geometry, w)),
         );
         println!(
-            "{kin:?}: closed at {:?} s, broken {}",
+            "{kin:?}: closed at {:?} s, broken {}, widest pair since at G = {worst:.4} m",
             out.closed_at.map(|s| s as f64 * dt),
             out.cage_broken
         );
@@ -738,5 +745,151 @@ fn a_unicycle_heading_against_the_goal_in_transport_drives_backwards_without_tur
     assert!(
         v > 0.0 && omega < 0.0,
         "forwards towards heading 0: v = {v}, ω = {omega}"
+    );
+}
+
+/// An enclosing rectangle unicycle does not turn in place to open a pair that still overlaps: with
+/// the object stalled, a robot dropped back to Enclose turned towards u at 1.2 rad/s and its pair
+/// went from G = −0.021 m to 0 in ten steps, the two robots unmoved (the stalled-object test
+/// above, with eq. 3 on the heading alone). At every heading about its slot, the turn it is commanded
+/// never raises G of its pair at δ1 or above, and at some headings that holds a turn tracking
+/// would have made.
+#[test]
+fn an_enclosing_rectangle_unicycle_never_turns_to_open_an_overlapping_pair() {
+    let object = ConvexPolygon::regular(6, 0.3).unwrap();
+    let config = scenario_config(DVec2::new(2.0, 0.0));
+    let kin = Kinematics::DifferentialDrive;
+    let shape = rectangle_robot(0.2, 0.08);
+    let n = 6;
+    let estimate = ObjectEstimate {
+        position: DVec2::ZERO,
+        theta: 0.0,
+        delta: 0.0,
+    };
+    let bearing = DVec2::from_angle(std::f64::consts::TAU / n as f64);
+    let mut enclosing = 0;
+    let mut held = 0;
+    for k in 0..72 {
+        let mut ctl = Controller::new(config, &object, shape.clone(), kin).unwrap();
+        let mut input = ControlInput::evenly_spaced(n, ctl.slot_radius(n), estimate);
+        input.team_closed = false;
+        input.own.theta = k as f64 * std::f64::consts::TAU / 72.0;
+        let geometry = ctl.geometry().clone();
+        let g_right = |input: &ControlInput, theta: f64| {
+            let own = Pose::new(input.own.position, theta);
+            geometry
+                .pair(own, input.teammates[1], &input.object)
+                .constraint
+                .value
+        };
+        // The right pair between δ1 and 0: overlapping, but short of the claim.
+        let target = 0.5 * config.delta1;
+        let mut steps = 0;
+        while g_right(&input, input.own.theta) < target && steps < 1000 {
+            input.teammates[1].position += bearing * 1e-3;
+            steps += 1;
+        }
+        let g = g_right(&input, input.own.theta);
+        if !(config.delta1..=0.0).contains(&g) {
+            continue;
+        }
+        let out = (0..3).map(|_| ctl.step(&input)).last().unwrap();
+        if out.mode != Mode::Enclose {
+            continue;
+        }
+        enclosing += 1;
+        let Command::Unicycle { omega, .. } = out.command else {
+            panic!("a unicycle got {:?}", out.command);
+        };
+        let rate = (g_right(&input, input.own.theta + 1e-3) - g) / 1e-3;
+        assert!(
+            omega * rate <= 0.0,
+            "heading {:.2} rad: the turn ω = {omega} raises the pair's G = {g} at {rate} m/rad",
+            input.own.theta
+        );
+        let u = out.desired_velocity;
+        let off_heading = u.length() > 1e-6
+            && u.normalize().dot(DVec2::from_angle(input.own.theta)) < 10f64.to_radians().cos();
+        if omega == 0.0 && off_heading {
+            held += 1;
+        }
+    }
+    assert!(
+        enclosing >= 36,
+        "only {enclosing} of 72 headings left the robot enclosing with an overlapping pair"
+    );
+    assert!(
+        held > 0,
+        "no heading needed its turn held: the test shows nothing"
+    );
+}
+
+/// A rectangle's C-obstacle turns with it, so a unicycle's heading moves its pairs' G although
+/// eq. 3's gradient is in the position only (campaign seed 2029 trial 13: eight rectangle
+/// unicycles turning in place to the goal opened a pair from the claim's edge to the truth's in
+/// 0.1 s, the two robots' distance unchanged). Eq. 3 acts on the heading too: a claimed robot
+/// whose pair reads G at δ1 or above turns, beyond what tracking u asks, the way that lowers it.
+#[test]
+fn a_claimed_rectangle_unicycle_turns_to_close_a_pair_at_the_claim_edge() {
+    let object = ConvexPolygon::regular(6, 0.3).unwrap();
+    let config = scenario_config(DVec2::new(2.0, 0.0));
+    let kin = Kinematics::DifferentialDrive;
+    let mut ctl = Controller::new(config, &object, rectangle_robot(0.2, 0.08), kin).unwrap();
+    let n = 6;
+    let estimate = ObjectEstimate {
+        position: DVec2::ZERO,
+        theta: 0.0,
+        delta: 0.0,
+    };
+    let mut input = ControlInput::evenly_spaced(n, ctl.slot_radius(n), estimate);
+    input.claims[..n].fill(true);
+    for _ in 0..10 {
+        ctl.step(&input);
+    }
+    assert!(
+        ctl.mode().claims_closure(),
+        "the ring must claim: {:?}",
+        ctl.mode()
+    );
+    // Move the right neighbour out until that pair reads G just past δ1, still claimed.
+    let bearing = DVec2::from_angle(std::f64::consts::TAU / n as f64);
+    let mut out = ctl.step(&input);
+    while out.g_right < config.delta1 + 0.2 * config.hysteresis {
+        input.teammates[1].position += bearing * 1e-3;
+        out = ctl.step(&input);
+        assert!(
+            out.mode.claims_closure(),
+            "claim lost at G = {}",
+            out.g_right
+        );
+    }
+    let Command::Unicycle { omega, .. } = out.command else {
+        panic!("a unicycle got {:?}", out.command);
+    };
+    // What tracking u alone asks (the law of `track`, in transport).
+    let (u, h) = (out.desired_velocity, DVec2::from_angle(input.own.theta));
+    let steer = if u.dot(h) < -0.5 * u.length() {
+        -1.0
+    } else {
+        1.0
+    };
+    let tracking = (steer * u.dot(h.perp()) / config.lookahead)
+        .clamp(-config.max_turn_rate, config.max_turn_rate);
+    let extra = omega - tracking;
+    assert!(
+        extra != 0.0,
+        "no turn beyond tracking for a pair at G = {}",
+        out.g_right
+    );
+    let turned = Pose::new(input.own.position, input.own.theta + 1e-3 * extra.signum());
+    let after = ctl
+        .geometry()
+        .pair(turned, input.teammates[1], &input.object)
+        .constraint
+        .value;
+    assert!(
+        after < out.g_right,
+        "the extra turn ({extra} rad/s) raises G {} to {after}",
+        out.g_right
     );
 }
