@@ -80,17 +80,20 @@ fn three_rectangles_whose_headings_keep_one_pair_open_end_stuck_naming_the_pair(
     let _group = one_group_at_a_time();
     let out = out_dir("stuck-rectangles");
     std::fs::create_dir_all(&out).unwrap();
-    // Campaign seed 2026, trial 9: three rectangular differential-drive robots, bearings mode.
-    // The feasibility test (a necessary condition) admits three, but the robots come to rest
-    // against the object with one pair short of overlapping enough.
+    // Campaign seed 2029, trial 40: three rectangular differential-drive robots about a
+    // 7-gon, pose mode. The feasibility test (a necessary condition) admits three, but the
+    // robots come to rest against the object with one pair short of overlapping enough. (Seed
+    // 2026 trial 9 showed this until eq. 3 acted on the heading: its team now closes, and
+    // loses the cage later.)
     let dist = generate::Distribution {
         robots: 3..=64,
         time_limit_s: None,
     };
-    let draw = generate::draw(2026, 9, &dist).unwrap();
+    let (seed, trial) = (2029, 40);
+    let draw = generate::draw(seed, trial, &dist).unwrap();
     assert_eq!(draw.params.robots, 3);
     let path = out.with_extension("toml");
-    std::fs::write(&path, campaign::scenario_toml(&draw, 9, 2026)).unwrap();
+    std::fs::write(&path, campaign::scenario_toml(&draw, trial, seed)).unwrap();
     let resolved = draw.scenario.resolve().unwrap();
     let window = StuckWatch::for_scenario(&resolved).window_s();
     let delta1 = resolved.controller_config().delta1;
