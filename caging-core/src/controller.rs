@@ -927,8 +927,8 @@ impl Controller {
     }
 
     /// Eq. 3 on the heading. A polygonal robot's C-obstacle turns with it, so its heading moves
-    /// its pairs' G, though eq. 3's gradient is in the position only. For the pairs at δ1 or
-    /// above (those eq. 3 pulls in), by the claim's mode:
+    /// its pairs' G, though eq. 3's gradient is in the position only. For the pairs at δ1 less
+    /// the neighbour's pose uncertainty or above (those eq. 3 pulls in), by the claim's mode:
     /// - claiming, the robot also turns the way that lowers their G: the point L ahead moves at
     ///   k1 times G's rate per metre of its arc (L·ω = −k1·(∂G/∂θ)/L), added to the tracking
     ///   law's turn. Without it a differential-drive team turning to the goal opened its pairs
