@@ -8,7 +8,7 @@
 //! both give the same report.
 
 use caging_core::se2::Se2Verdict;
-use caging_core::truth::{eroded, in_contact};
+use caging_core::truth::in_contact;
 use caging_core::{ConvexPolygon, Mode, Pose};
 use caging_runtime::rt_loop::percentiles_us;
 use caging_runtime::scenario::DeadRobotPolicy;
@@ -30,13 +30,6 @@ use crate::report::{
 /// Truth is monitored, and the trace written, on every this-many-th physics tick at most
 /// (100 Hz at the default 1 kHz world).
 pub const TRACE_HZ: f64 = 100.0;
-
-/// Erosion of every footprint for the truth monitor: a robot touching the object within the
-/// physics engine's usual penetration (world-sim measured < 1 mm) counts as contact, not as the
-/// object sitting inside that robot's C-obstacle. A robot pressed in deeper (heavy robots
-/// squeezing a light object while they push it: 5 mm seen in campaign trials) is eroded by its
-/// own penetration as well, see [`in_contact`].
-const CONTACT_TOLERANCE_M: f64 = 0.003;
 
 /// Orientation slices of the SE(2) truth check (2° each); its margin ε = 2ρ·sin(w/4) is in
 /// the report.
@@ -165,14 +158,15 @@ impl Monitor {
     pub fn new(resolved: &ResolvedScenario, faults: &[FaultSpec], mode: RunMode) -> Self {
         let n = resolved.robot_count();
         let monitor_every = monitor_every(resolved);
-        let outline = eroded(
-            &resolved
-                .robot_footprint_vertices
-                .iter()
-                .map(|v| DVec2::new(v[0], v[1]))
-                .collect::<Vec<_>>(),
-            CONTACT_TOLERANCE_M,
-        );
+        // The bodies as they are: a body pressed into the object is shrunk by its own depth
+        // (`in_contact`), every other is exact, so the verdict is neither optimistic nor
+        // biased against the team (a blanket 3 mm erosion cost up to 2 × 4.3 mm of a pair's
+        // overlap on rectangles and counted caged ticks as open; campaign seed 2031 trial 24).
+        let outline = resolved
+            .robot_footprint_vertices
+            .iter()
+            .map(|v| DVec2::new(v[0], v[1]))
+            .collect();
         Self {
             n,
             lockstep: mode == RunMode::Lockstep,

@@ -13,6 +13,13 @@ fn scenario(robots: usize) -> ResolvedScenario {
 /// Robots 0..3 facing the triangle's edge midpoints from outside, touching them: caged.
 /// Any further robot stands far off.
 fn world(resolved: &ResolvedScenario, tick: u64, caged: bool) -> WorldState {
+    // An uncaged world: robot 0 steps 1 m back from its edge.
+    let backs = [if caged { 0.0 } else { 1.0 }, 0.0, 0.0];
+    world_backed_off(resolved, tick, backs)
+}
+
+/// As [`world`], robot i of the first three standing `backs[i]` metres back from its edge.
+fn world_backed_off(resolved: &ResolvedScenario, tick: u64, backs: [f64; 3]) -> WorldState {
     let v: Vec<DVec2> = resolved
         .object_vertices
         .iter()
@@ -30,10 +37,7 @@ fn world(resolved: &ResolvedScenario, tick: u64, caged: bool) -> WorldState {
     for (i, r) in w.robots.iter_mut().take(resolved.robot_count()).enumerate() {
         let position = if i < 3 {
             let mid = (v[i] + v[(i + 1) % v.len()]) / 2.0;
-            let out = mid.normalize();
-            // An uncaged world: robot 0 steps 1 m back from its edge.
-            let back = if caged || i != 0 { 0.0 } else { 1.0 };
-            mid + out * (half_length + back)
+            mid + mid.normalize() * (half_length + backs[i])
         } else {
             DVec2::new(5.0 + i as f64, 5.0)
         };
@@ -530,14 +534,16 @@ fn press_in(w: &mut WorldState, i: usize, by: f64) {
     );
 }
 
+/// How far robots push into the object in the tests below (5 mm seen in a campaign trial).
+const PRESS_M: f64 = 0.006;
+
 #[test]
-fn a_team_pressed_into_its_object_deeper_than_the_contact_tolerance_still_cages_it() {
+fn a_team_pressed_into_its_object_still_cages_it() {
     let resolved = scenario(3);
     let monitor = Monitor::new(&resolved, &[], RunMode::Lockstep);
     let mut w = world(&resolved, 0, true);
-    // Heavy robots pushing a light object press in a few millimetres (5 mm in a campaign
-    // trial), twice the contact tolerance here.
-    press_in(&mut w, 0, 2.0 * CONTACT_TOLERANCE_M);
+    // Heavy robots pushing a light object press in a few millimetres.
+    press_in(&mut w, 0, PRESS_M);
     let pose = Pose::new(w.object_pose.position(), w.object_pose.theta);
     let bodies = footprints(&w, &monitor.outline);
     assert!(
@@ -558,8 +564,8 @@ fn a_pressed_robot_does_not_close_a_gap_elsewhere() {
     let monitor = Monitor::new(&resolved, &[], RunMode::Lockstep);
     // Robot 0 stands 1 m back: the object escapes past it however hard 1 and 2 press.
     let mut w = world(&resolved, 0, false);
-    press_in(&mut w, 1, 2.0 * CONTACT_TOLERANCE_M);
-    press_in(&mut w, 2, 3.0 * CONTACT_TOLERANCE_M);
+    press_in(&mut w, 1, PRESS_M);
+    press_in(&mut w, 2, 1.5 * PRESS_M);
     let pose = Pose::new(w.object_pose.position(), w.object_pose.theta);
     let bodies = in_contact(footprints(&w, &monitor.outline), &monitor.object, pose);
     assert!(!caging_core::truth::object_caged_footprints(
@@ -567,6 +573,61 @@ fn a_pressed_robot_does_not_close_a_gap_elsewhere() {
         pose,
         &bodies
     ));
+}
+
+/// The monitor judges the bodies as they stand, not shrunk: robots 1 mm inside the widest
+/// stance that still cages (found on the exact footprints) cage the object, 1 mm outside they
+/// do not. A blanket 3 mm erosion read the first as open, counting a held cage as lost.
+#[test]
+fn a_cage_a_millimetre_from_opening_reads_caged_and_a_millimetre_past_it_open() {
+    let resolved = scenario(3);
+    let monitor = Monitor::new(&resolved, &[], RunMode::Lockstep);
+    let shape = caging_core::RobotShape::Polygon(
+        ConvexPolygon::new(
+            resolved
+                .robot_footprint_vertices
+                .iter()
+                .map(|v| DVec2::new(v[0], v[1]))
+                .collect(),
+        )
+        .expect("the footprint is convex"),
+    );
+    // Robots 1 and 2 stand 1 mm clear of their edges; robot 0 backs off until the object slips
+    // past it.
+    let at = |back: f64| world_backed_off(&resolved, 0, [back, 0.001, 0.001]);
+    let exact = |w: &WorldState| {
+        let pose = Pose::new(w.object_pose.position(), w.object_pose.theta);
+        let robots: Vec<_> = w
+            .robots()
+            .iter()
+            .map(|r| (shape.clone(), Pose::new(r.pose.position(), r.pose.theta)))
+            .collect();
+        caging_core::truth::object_caged(&monitor.object, pose, &robots)
+    };
+    let monitor_says = |w: &WorldState| {
+        let pose = Pose::new(w.object_pose.position(), w.object_pose.theta);
+        let bodies = in_contact(footprints(w, &monitor.outline), &monitor.object, pose);
+        caging_core::truth::object_caged_footprints(&monitor.object, pose, &bodies)
+    };
+    assert!(exact(&at(0.001)) && !exact(&at(1.0)));
+    let (mut caged, mut open) = (0.001, 1.0);
+    while open - caged > 1e-5 {
+        let mid = 0.5 * (caged + open);
+        if exact(&at(mid)) {
+            caged = mid
+        } else {
+            open = mid
+        }
+    }
+    assert!(caged > 0.01, "the stance has room to back off: {caged} m");
+    assert!(
+        monitor_says(&at(caged - 0.001)),
+        "1 mm inside the opening at {caged:.4} m"
+    );
+    assert!(
+        !monitor_says(&at(open + 0.001)),
+        "1 mm past the opening at {open:.4} m"
+    );
 }
 
 /// The report says when the object first came uncaged after closure and what the agents read
