@@ -9,7 +9,7 @@
 
 use caging_core::se2::Se2Verdict;
 use caging_core::truth::in_contact;
-use caging_core::{ConvexPolygon, Mode, Pose};
+use caging_core::{CageGeometry, ConvexPolygon, Mode, ObjectEstimate, Pose};
 use caging_runtime::rt_loop::percentiles_us;
 use caging_runtime::scenario::DeadRobotPolicy;
 use caging_runtime::stats::{AgentStats, WorldSimStats};
@@ -87,6 +87,9 @@ pub struct Monitor {
     remove_dead: bool,
     object: ConvexPolygon,
     outline: Vec<DVec2>,
+    /// The agents' pair test, for the true G of an opening's widest pair (None: the shapes
+    /// were refused, which scenario validation rules out).
+    pair_geometry: Option<CageGeometry>,
     goal: DVec2,
     monitor_every: u64,
     statuses: Vec<Option<AgentStatus>>,
@@ -173,6 +176,8 @@ impl Monitor {
             remove_dead: resolved.scenario.world.dead_robot == DeadRobotPolicy::Remove,
             object: resolved.object_polygon(),
             outline,
+            pair_geometry: CageGeometry::new(&resolved.object_polygon(), resolved.robot_shape())
+                .ok(),
             goal: resolved.goal(),
             monitor_every,
             statuses: vec![None; n],
@@ -495,7 +500,7 @@ impl Monitor {
         }
         if since_first && !caged && !excused && !self.opening_noted {
             self.opening_noted = true;
-            let opening = self.opening(t, running);
+            let opening = self.opening(t, running, w);
             self.closure
                 .first_opening
                 .get_or_insert_with(|| opening.clone());
@@ -520,8 +525,9 @@ impl Monitor {
         }
     }
 
-    /// The agents' view at a tick the object became uncaged at sim time `t`.
-    fn opening(&self, t: f64, running: &[bool]) -> Opening {
+    /// The agents' view at a tick the object became uncaged at sim time `t`, and the widest
+    /// pair at the true poses.
+    fn opening(&self, t: f64, running: &[bool], w: &WorldState) -> Opening {
         let name = |i: usize| format!("robot-{i}");
         let not_claiming = (0..self.n)
             .filter(|&i| running.get(i).copied().unwrap_or(false))
@@ -529,12 +535,45 @@ impl Monitor {
             .map(name)
             .collect();
         let widest = WidestPair::of(&self.statuses, running);
+        let true_widest = self.true_widest_pair(w);
         Opening {
             t_s: t,
             not_claiming,
             widest_pair: widest.map(|w| format!("{}/{}", name(w.robot), name(w.neighbour))),
             widest_g_m: widest.map(|w| w.g),
+            true_widest_pair: true_widest.map(|(i, j, _)| format!("{}/{}", name(i), name(j))),
+            true_widest_g_m: true_widest.map(|(_, _, g)| g),
         }
+    }
+
+    /// The widest pair of neighbours in bearing order about the object at the true poses:
+    /// (robot, its counter-clockwise neighbour, G at the true orientation).
+    fn true_widest_pair(&self, w: &WorldState) -> Option<(usize, usize, f64)> {
+        let geometry = self.pair_geometry.as_ref()?;
+        let object = ObjectEstimate {
+            position: w.object_pose.position(),
+            theta: w.object_pose.theta,
+            delta: 0.0,
+        };
+        let mut ring: Vec<(usize, Pose)> = w
+            .robots()
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| r.present == 1)
+            .map(|(i, r)| (i, Pose::new(r.pose.position(), r.pose.theta)))
+            .collect();
+        if ring.len() < 2 {
+            return None;
+        }
+        let bearing = |p: &Pose| (p.position - object.position).to_angle();
+        ring.sort_by(|a, b| bearing(&a.1).total_cmp(&bearing(&b.1)));
+        (0..ring.len())
+            .map(|k| {
+                let ((i, own), (j, next)) = (ring[k], ring[(k + 1) % ring.len()]);
+                (i, j, geometry.pair(own, next, &object).constraint.value)
+            })
+            .filter(|(_, _, g)| g.is_finite())
+            .max_by(|a, b| a.2.total_cmp(&b.2))
     }
 
     /// The SE(2) check of a due tick: inline, or queued on the worker.

@@ -141,6 +141,13 @@ pub struct Opening {
     pub widest_pair: Option<String>,
     /// Its G (m) as robot i read it; it claims the pair at G ≤ δ1.
     pub widest_g_m: Option<f64>,
+    /// The widest pair of neighbours in bearing order about the object at the true poses
+    /// (`robot-i/robot-j`), and its G (m) there at the true orientation: the agents' reading
+    /// can be off by their perception error, so this says how far the cage really opened.
+    #[serde(default)]
+    pub true_widest_pair: Option<String>,
+    #[serde(default)]
+    pub true_widest_g_m: Option<f64>,
 }
 
 impl Opening {
@@ -159,7 +166,11 @@ impl Opening {
             ),
             _ => String::new(),
         };
-        format!("at {:.2} s, {claims}{pair}", self.t_s)
+        let truth = match (&self.true_widest_pair, self.true_widest_g_m) {
+            (Some(pair), Some(g)) => format!("; at the true poses {pair} reads G = {g:.4} m"),
+            _ => String::new(),
+        };
+        format!("at {:.2} s, {claims}{pair}{truth}", self.t_s)
     }
 }
 
@@ -391,6 +402,8 @@ mod tests {
             not_claiming: names.iter().map(|n| n.to_string()).collect(),
             widest_pair: pair.map(|(p, _)| p.to_string()),
             widest_g_m: pair.map(|(_, g)| g),
+            true_widest_pair: None,
+            true_widest_g_m: None,
         };
         assert_eq!(
             opening(
@@ -404,6 +417,15 @@ mod tests {
         assert_eq!(
             opening(&[], None).describe(-0.0167),
             "at 5.67 s, every robot claiming"
+        );
+        let truth = Opening {
+            true_widest_pair: Some("robot-4/robot-3".to_string()),
+            true_widest_g_m: Some(0.00031),
+            ..opening(&["robot-3"], None)
+        };
+        assert_eq!(
+            truth.describe(-0.0167),
+            "at 5.67 s, robot-3 not claiming; at the true poses robot-4/robot-3 reads G = 0.0003 m"
         );
     }
 

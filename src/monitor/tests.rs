@@ -664,15 +664,23 @@ fn an_uncaged_stretch_after_closure_is_reported_with_who_stopped_claiming_and_th
             &all,
         );
     }
-    let first = Opening {
-        t_s: 0.11,
-        not_claiming: vec!["robot-1".to_string()],
-        widest_pair: Some("robot-1/robot-2".to_string()),
-        widest_g_m: Some(-0.001),
-    };
     let r = report(&monitor, &resolved);
     assert_eq!(r.closure.soundness_violations, 0);
-    assert_eq!(r.closure.first_opening, Some(first.clone()));
+    let first = r.closure.first_opening.clone().expect("the first stretch");
+    assert_eq!(
+        (first.t_s, &first.not_claiming, first.widest_pair.as_deref()),
+        (0.11, &vec!["robot-1".to_string()], Some("robot-1/robot-2"))
+    );
+    assert_eq!(first.widest_g_m, Some(-0.001));
+    // At the true poses the gap is robot 0's, a metre back: its pair with a neighbour is open
+    // by most of that metre, whatever the agents read.
+    let true_pair = first
+        .true_widest_pair
+        .as_deref()
+        .expect("a true widest pair");
+    assert!(true_pair.contains("robot-0"), "{true_pair}");
+    let true_g = first.true_widest_g_m.expect("its true G");
+    assert!(true_g > 0.5, "robot 0 stands 1 m back: G = {true_g}");
     let last = r.closure.last_opening.expect("the second stretch");
     assert_eq!(
         (last.t_s, last.not_claiming),
