@@ -163,8 +163,9 @@ impl Monitor {
         let monitor_every = monitor_every(resolved);
         // The bodies as they are: a body pressed into the object is shrunk by its own depth
         // (`in_contact`), every other is exact, so the verdict is neither optimistic nor
-        // biased against the team (a blanket 3 mm erosion cost up to 2 × 4.3 mm of a pair's
-        // overlap on rectangles and counted caged ticks as open; campaign seed 2031 trial 24).
+        // biased against the team (a blanket 3 mm erosion, scaled about the centroid, took
+        // 2 × 4.3 mm off a pair's overlap on 0.184 × 0.129 m rectangles and counted held cages
+        // as open: campaign seed 2031 trial 24).
         let outline = resolved
             .robot_footprint_vertices
             .iter()
