@@ -581,17 +581,7 @@ fn a_pressed_robot_does_not_close_a_gap_elsewhere() {
 #[test]
 fn a_cage_a_millimetre_from_opening_reads_caged_and_a_millimetre_past_it_open() {
     let resolved = scenario(3);
-    let monitor = Monitor::new(&resolved, &[], RunMode::Lockstep);
-    let shape = caging_core::RobotShape::Polygon(
-        ConvexPolygon::new(
-            resolved
-                .robot_footprint_vertices
-                .iter()
-                .map(|v| DVec2::new(v[0], v[1]))
-                .collect(),
-        )
-        .expect("the footprint is convex"),
-    );
+    let (object, shape) = (resolved.object_polygon(), resolved.robot_shape());
     // Robots 1 and 2 stand 1 mm clear of their edges; robot 0 backs off until the object slips
     // past it.
     let at = |back: f64| world_backed_off(&resolved, 0, [back, 0.001, 0.001]);
@@ -602,12 +592,13 @@ fn a_cage_a_millimetre_from_opening_reads_caged_and_a_millimetre_past_it_open() 
             .iter()
             .map(|r| (shape.clone(), Pose::new(r.pose.position(), r.pose.theta)))
             .collect();
-        caging_core::truth::object_caged(&monitor.object, pose, &robots)
+        caging_core::truth::object_caged(&object, pose, &robots)
     };
-    let monitor_says = |w: &WorldState| {
-        let pose = Pose::new(w.object_pose.position(), w.object_pose.theta);
-        let bodies = in_contact(footprints(w, &monitor.outline), &monitor.object, pose);
-        caging_core::truth::object_caged_footprints(&monitor.object, pose, &bodies)
+    // The verdict a run's monitor traces for one look at that world.
+    let monitor_says = |w: WorldState| {
+        let mut monitor = Monitor::new(&resolved, &[], RunMode::Lockstep);
+        look(&mut monitor, w, &[], &[true; 3]);
+        monitor.trace().last().expect("a monitored tick").caged
     };
     assert!(exact(&at(0.001)) && !exact(&at(1.0)));
     let (mut caged, mut open) = (0.001, 1.0);
@@ -621,11 +612,11 @@ fn a_cage_a_millimetre_from_opening_reads_caged_and_a_millimetre_past_it_open() 
     }
     assert!(caged > 0.01, "the stance has room to back off: {caged} m");
     assert!(
-        monitor_says(&at(caged - 0.001)),
+        monitor_says(at(caged - 0.001)),
         "1 mm inside the opening at {caged:.4} m"
     );
     assert!(
-        !monitor_says(&at(open + 0.001)),
+        !monitor_says(at(open + 0.001)),
         "1 mm past the opening at {open:.4} m"
     );
 }
