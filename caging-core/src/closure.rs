@@ -2,14 +2,14 @@
 //! C-obstacle must overlap both ring neighbours', g_j ≤ δ1 < 0) plus the winding condition that
 //! rules out the pairwise test's false positives (docs/architecture.md section 4).
 //!
-//! Soundness argument. C_obj,i (eq. 1) is open and convex. For each ring pair the witness
-//! w_{l,i} is interior to C_obj,l ∩ C_obj,i when G ≤ δ1 < 0, and the chain point s_i is
-//! interior to C_obj,i, so the closed chain … → w_{l,i} → s_i → w_{i,r} → … lies in the union
-//! of the C-obstacles (each segment joins two points of one convex set). If every angular step
-//! about q̂ is in (0, π) the chain winds k ≥ 1 times around q̂; if q̂ is also outside every
-//! C-obstacle, the free component containing q̂ is bounded: the object is caged at that
-//! orientation. Both robots of a pair compute the same witness (it is a function of the ordered
-//! pair), so the local tests compose into the global chain.
+//! Soundness argument. C_obj,i (eq. 1) is open and convex. For each ring pair the link
+//! w_{l,i} ([`CageGeometry::link`]) is interior to C_obj,l ∩ C_obj,i when G ≤ δ1 < 0, and the
+//! chain point s_i is interior to C_obj,i, so the closed chain … → w_{l,i} → s_i → w_{i,r} → …
+//! lies in the union of the C-obstacles (each segment joins two points of one convex set). If
+//! every angular step about q̂ is in (0, π) the chain winds k ≥ 1 times around q̂; if q̂ is
+//! also outside every C-obstacle, the free component containing q̂ is bounded: the object is
+//! caged at that orientation. Both robots of a pair compute the same link (it is a function of
+//! the ordered pair), so the local tests compose into the global chain.
 //!
 //! The margin, against estimation error. Each segment of the chain is one robot's (its two
 //! steps w_{l,i} → s_i → w_{i,r}), and for a closed chain whose steps stay inside (−π, π) the
@@ -18,9 +18,9 @@
 //! `angle_margin` at least the error of one step, a robot whose estimated steps add up to
 //! more than 2·angle_margin and each stay below π − angle_margin has that. The test asks this
 //! of the pair of steps, not a margin of each step, so a robot standing angularly near one of
-//! its witnesses (one short step, as in big teams, where the mean step is π/n) still claims.
+//! its links (one short step, as in big teams, where the mean step is π/n) still claims.
 //! The argument is about the true chain, so it also holds when the two robots of a pair see
-//! different poses of each other (pose perception) and compute slightly different witnesses.
+//! different poses of each other (pose perception) and compute slightly different links.
 //! It would admit a backward step too; the test still asks for forward ones, which keep every
 //! link of the estimated chain going forward in angle, as the feasibility proof
 //! ([`crate::feasibility`]) needs.
@@ -93,9 +93,19 @@ pub fn closure_test(input: &ClosureInput) -> ClosureReport {
     let obj = &input.object;
     let left = geo.pair(input.own, input.left, obj);
     let right = geo.pair(input.own, input.right, obj);
-    // Witnesses are functions of the ordered (left, right) pair: (left robot, me), (me, right).
-    let witness_left = geo.witness(left.other_point, left.own_point, obj.theta);
-    let witness_right = geo.witness(right.own_point, right.other_point, obj.theta);
+    // Links are functions of the ordered (left, right) pair: (left robot, me), (me, right).
+    let witness_left = geo.link(
+        input.left,
+        input.own,
+        (left.other_point, left.own_point),
+        obj.theta,
+    );
+    let witness_right = geo.link(
+        input.own,
+        input.right,
+        (right.own_point, right.other_point),
+        obj.theta,
+    );
     let chain_point = geo.chain_point(input.own, obj.theta);
     let q = obj.position;
     let (a, s, b) = (witness_left - q, chain_point - q, witness_right - q);

@@ -261,6 +261,10 @@ pub struct CageGeometry {
     object_shape: PConvex,
     /// Object edges as (outward unit normal, offset) in its body frame, for clearance tests.
     object_halfplanes: Vec<(DVec2, f64)>,
+    /// The object's inradius about its centroid plus the footprint's about its reference
+    /// point: an object whose centroid is closer than this to a robot overlaps it, at every
+    /// orientation of either (see `link`).
+    overlap_radius: f64,
 }
 
 /// Result of one pair test between a robot and a ring neighbour.
@@ -316,7 +320,14 @@ impl CageGeometry {
                 (nrm, nrm.dot(v[i]))
             })
             .collect();
+        let footprint_inradius = match &shape {
+            RobotShape::Point => 0.0,
+            RobotShape::Disc { radius } => *radius,
+            RobotShape::Polygon(p) => p.inradius_about(DVec2::ZERO),
+        };
+        let overlap_radius = object.inradius_about(object.centroid()) + footprint_inradius;
         Ok(Self {
+            overlap_radius,
             object: object.clone(),
             body,
             shape,
@@ -395,6 +406,35 @@ impl CageGeometry {
         let e = x - xd;
         let (a, _) = self.body.split(xd);
         left_point - rot.rotate(a + e * 0.5)
+    }
+
+    /// The chain's link between ring neighbours `left` and `right`: a point of both their
+    /// C-obstacles, a function of the ordered pair (`points` their pair test's points, left
+    /// first), so both robots compute the same one. It is the pair's `witness` moved towards
+    /// the midpoint m of the two chain points by at most the depth at which m lies in both
+    /// C-obstacles: the object with its centroid at distance h from two robots overlaps both,
+    /// at every orientation of the three, while h < `overlap_radius`, with depth
+    /// `overlap_radius` − h. Witness and m then both lie in the convex overlap, and so does
+    /// every point between them. The witness alone comes from the footprints' nearest points
+    /// (Proposition 3), up to a footprint's radius round from the robots' bearings; in a big
+    /// team, where neighbours stand a few footprints apart in bearing, that reverses winding
+    /// steps which m, angularly between the two chain points, keeps forward. The move is the
+    /// projection of m − witness onto the disc of radius depth, which is 1-Lipschitz, so a
+    /// pose error of e moves the link by O(e), as it moves the witness.
+    pub fn link(&self, left: Pose, right: Pose, points: (DVec2, DVec2), theta: f64) -> DVec2 {
+        let witness = self.witness(points.0, points.1, theta);
+        let depth = self.overlap_radius - 0.5 * (left.position - right.position).length();
+        if depth <= 0.0 {
+            return witness;
+        }
+        let midpoint = 0.5 * (self.chain_point(left, theta) + self.chain_point(right, theta));
+        let to_midpoint = midpoint - witness;
+        let distance = to_midpoint.length();
+        if distance <= depth {
+            midpoint
+        } else {
+            witness + to_midpoint * (depth / distance)
+        }
     }
 
     /// A point of the robot's own C-obstacle: p − R(θ)·centroid(O), interior to C_obj,i

@@ -179,19 +179,6 @@ fn non_negative(field: &'static str, value: f64) -> Result<f64, MarginError> {
     }
 }
 
-/// Distance from the origin to the nearest edge line of a polygon containing it.
-fn inradius_about_origin(p: &ConvexPolygon) -> f64 {
-    let v = p.vertices();
-    let n = v.len();
-    (0..n)
-        .map(|i| {
-            let (a, b) = (v[i], v[(i + 1) % n]);
-            let e = b - a;
-            (e.perp_dot(-a) / e.length()).abs()
-        })
-        .fold(f64::INFINITY, f64::min)
-}
-
 impl Margins {
     /// Derives every margin for `object`, robots of `shape` and `inputs`.
     pub fn derive(
@@ -225,7 +212,7 @@ impl Margins {
         let (disc, rho) = match shape {
             RobotShape::Disc { radius } => (*radius, *radius),
             RobotShape::Point => (0.0, 0.0),
-            RobotShape::Polygon(p) => (0.0, inradius_about_origin(p)),
+            RobotShape::Polygon(p) => (0.0, p.inradius_about(glam::DVec2::ZERO)),
         };
         let g_touch = -h_min;
         let top = -eps_pair - hysteresis;

@@ -200,6 +200,20 @@ impl ConvexPolygon {
         self.vertices.iter().map(|v| v.length()).fold(0.0, f64::max)
     }
 
+    /// Distance from `point` (inside the polygon) to the nearest edge line: the radius of the
+    /// largest disc about `point` inside the polygon.
+    pub fn inradius_about(&self, point: DVec2) -> f64 {
+        let v = &self.vertices;
+        let n = v.len();
+        (0..n)
+            .map(|i| {
+                let (a, b) = (v[i], v[(i + 1) % n]);
+                let e = b - a;
+                (e.perp_dot(point - a) / e.length()).abs()
+            })
+            .fold(f64::INFINITY, f64::min)
+    }
+
     /// Largest projection onto `dir` (support function h_O(dir)); `dir` need not be unit.
     pub fn support(&self, dir: DVec2) -> f64 {
         self.vertices

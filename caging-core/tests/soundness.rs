@@ -525,3 +525,215 @@ fn claims_from_noisy_poses_with_a_short_step_are_never_escapable() {
         "only {short} of {claimed} claims had a short step: the test exercises nothing"
     );
 }
+
+/// Nineteen rectangles (0.156 × 0.118 m) about a 12-gon of circumradius 0.89 m, as campaign
+/// seed 2031 trial 32 stood in transport: the robots ahead of the object in two layers, the
+/// outer ones (robots 8, 10, 12, 14, 16, 18) 1.4-1.6 m out between inner neighbours 0.05-0.07
+/// rad away in bearing. Every pair overlaps deeply (G about −1.2 to −1.4 m against δ1 = −0.031
+/// m), but the footprints' nearest points, where the pair's witness comes from, stand up to a
+/// footprint's radius round from the robots' bearings: robot 16's witness with robot 15 lies
+/// ahead of robot 16's own chain point, so its steps reversed and the team never claimed at
+/// once. The chain's links, drawn to the midpoint of the two chain points while it surely lies
+/// in both C-obstacles, keep every robot's two steps forward, and the claim is sound: the
+/// object cannot escape.
+#[test]
+fn a_ring_of_rectangles_in_two_layers_claims_with_every_step_forward() {
+    let object = ConvexPolygon::regular(12, 0.8924).unwrap();
+    let shape = RobotShape::Polygon(ConvexPolygon::rectangle(0.156, 0.118).unwrap());
+    let robots: Vec<Pose> = [
+        (1.100, -0.452, -2.247),
+        (1.252, 0.024, 0.357),
+        (0.713, 0.599, -0.873),
+        (-0.228, 0.915, -1.259),
+        (-0.705, 1.082, 2.626),
+        (-0.730, -0.590, -0.906),
+        (-0.476, -1.259, -0.914),
+        (0.008, -1.120, -0.481),
+        (0.232, -1.592, -0.482),
+        (0.356, -1.069, -0.362),
+        (0.633, -1.513, -0.416),
+        (0.510, -1.008, 1.611),
+        (0.958, -1.327, -0.185),
+        (0.599, -0.742, 2.503),
+        (1.025, -0.984, -2.135),
+        (0.707, -0.609, -2.226),
+        (1.291, -0.983, -1.299),
+        (0.966, -0.607, -2.122),
+        (1.424, -0.798, 2.164),
+    ]
+    .iter()
+    // Rounded to the millimetre, the robots pushing the object overlap it by a fraction of
+    // one: 2 mm further out they stand just clear of it, as in the run.
+    .map(|&(x, y, theta)| {
+        let p = DVec2::new(x, y);
+        Pose::new(p + p.normalize() * 0.002, theta)
+    })
+    .collect();
+    let n = robots.len();
+    let estimate = ObjectEstimate {
+        position: DVec2::ZERO,
+        theta: 0.0,
+        delta: 0.05,
+    };
+    assert!(
+        !(Config {
+            object: object.clone(),
+            pose: Pose::new(DVec2::ZERO, 0.0),
+            shape: shape.clone(),
+            robots: robots.clone(),
+        })
+        .object_overlaps_a_robot(),
+        "the stance must be one a run can reach"
+    );
+    let (delta1, angle_margin) = (-0.031, 0.02);
+    let geo = CageGeometry::new(&object, shape.clone()).unwrap();
+    let mut ring = Ring::new();
+    let pos: Vec<DVec2> = robots.iter().map(|r| r.position).collect();
+    ring.update(estimate.position, &pos, &vec![true; n]);
+    let step = |from: DVec2, to: DVec2| from.perp_dot(to).atan2(from.dot(to));
+    let mut reversed_by_witnesses = Vec::new();
+    for i in 0..n {
+        let (l, r) = ring.neighbours(i).unwrap();
+        let report = closure_test(&ClosureInput {
+            geometry: &geo,
+            object: estimate,
+            own: robots[i],
+            left: robots[l],
+            right: robots[r],
+            overlap_threshold: delta1,
+            angle_margin,
+            contact_tolerance: 0.0,
+        });
+        assert!(
+            report.closed,
+            "robot {i} (neighbours {l}, {r}) does not claim: G = {:.3}, {:.3} m, winding margin \
+             {:.4} rad",
+            report.left.value, report.right.value, report.winding_margin
+        );
+        // The same chain with the witnesses alone as links.
+        let (left, right) = (
+            geo.pair(robots[i], robots[l], &estimate),
+            geo.pair(robots[i], robots[r], &estimate),
+        );
+        let a = geo.witness(left.other_point, left.own_point, 0.0);
+        let b = geo.witness(right.own_point, right.other_point, 0.0);
+        let s = geo.chain_point(robots[i], 0.0);
+        if step(a, s).min(step(s, b)) <= 0.0 {
+            reversed_by_witnesses.push(i);
+        }
+    }
+    assert!(
+        reversed_by_witnesses.contains(&16),
+        "the witnesses alone must reverse a step of robot 16 here, or this stance tests nothing \
+         (reversed: {reversed_by_witnesses:?})"
+    );
+    let pose = Pose::new(estimate.position, estimate.theta);
+    assert!(
+        !flood_escapes(&object, pose, &robots, &shape, 0.02, true),
+        "the ring claims, but the object escapes"
+    );
+}
+
+/// Claims of dense rings of rectangles in two layers (every other robot further out, random
+/// headings), seen up to 3 mm off, leave the true object caged. In such rings the chain's links
+/// sit at the midpoints of the chain points where the footprints' witnesses would reverse a
+/// step; the test counts the claims that needed that and asks for some.
+#[test]
+fn claims_of_two_layer_rings_of_rectangles_are_never_escapable() {
+    let mut rng = Rng::new(2031);
+    let (h, delta1, error, angle_margin) = (0.02, -0.04, 0.003, 0.05);
+    let step = |from: DVec2, to: DVec2| from.perp_dot(to).atan2(from.dot(to));
+    let (mut claimed, mut needed_links) = (0, 0);
+    for trial in 0..2000 {
+        let object = random_polygon(&mut rng, 0.5);
+        let pose = Pose::new(DVec2::ZERO, rng.uniform(-3.0, 3.0));
+        let (length, width) = (rng.uniform(0.05, 0.2), rng.uniform(0.05, 0.2));
+        let shape = RobotShape::Polygon(ConvexPolygon::rectangle(length, width).unwrap());
+        let r = 0.5 * length.hypot(width);
+        let n = rng.range(8, 21);
+        let rho = object.circumradius();
+        let robots: Vec<Pose> = (0..n)
+            .map(|k| {
+                let a = std::f64::consts::TAU * (k as f64 + rng.uniform(-0.3, 0.3)) / n as f64;
+                let out = if k % 2 == 0 {
+                    rng.uniform(0.9, 1.1)
+                } else {
+                    rng.uniform(1.2, 1.8)
+                };
+                Pose::new(
+                    DVec2::from_angle(a) * (rho * out + r),
+                    rng.uniform(-3.1, 3.1),
+                )
+            })
+            .collect();
+        let seen: Vec<Pose> = robots
+            .iter()
+            .map(|p| {
+                let off = DVec2::from_angle(rng.uniform(0.0, 6.3)) * rng.uniform(0.0, error);
+                Pose::new(p.position + off, p.theta)
+            })
+            .collect();
+        let truth = Config {
+            object,
+            pose,
+            shape,
+            robots,
+        };
+        if truth.object_overlaps_a_robot() {
+            continue;
+        }
+        let est = ObjectEstimate {
+            position: pose.position,
+            theta: pose.theta,
+            delta: 0.0,
+        };
+        let geo = CageGeometry::new(&truth.object, truth.shape.clone()).unwrap();
+        let mut ring = Ring::new();
+        let pos: Vec<DVec2> = seen.iter().map(|p| p.position).collect();
+        ring.update(est.position, &pos, &vec![true; n]);
+        let mut all_claim = true;
+        let mut witnesses_reverse = false;
+        for i in 0..n {
+            let (l, rt) = ring.neighbours(i).unwrap();
+            let report = closure_test(&ClosureInput {
+                geometry: &geo,
+                object: est,
+                own: seen[i],
+                left: seen[l],
+                right: seen[rt],
+                overlap_threshold: delta1,
+                angle_margin,
+                contact_tolerance: 0.0,
+            });
+            all_claim &= report.closed;
+            let (left, right) = (
+                geo.pair(seen[i], seen[l], &est),
+                geo.pair(seen[i], seen[rt], &est),
+            );
+            let a = geo.witness(left.other_point, left.own_point, est.theta) - est.position;
+            let b = geo.witness(right.own_point, right.other_point, est.theta) - est.position;
+            let s = report.chain_point - est.position;
+            witnesses_reverse |= step(a, s).min(step(s, b)) <= 0.0;
+        }
+        if !all_claim {
+            continue;
+        }
+        claimed += 1;
+        if witnesses_reverse {
+            needed_links += 1;
+        }
+        let escapes = flood_escapes(&truth.object, pose, &truth.robots, &truth.shape, h, true);
+        assert!(
+            !escapes,
+            "trial {trial}: closure claimed from poses {seen:?} but the object escapes from {:?}",
+            truth.robots
+        );
+    }
+    println!(
+        "{claimed} claims, {needed_links} where the witnesses alone reverse a step, 0 escapes"
+    );
+    assert!(
+        needed_links >= 10,
+        "only {needed_links} of {claimed} claims needed the links: the test exercises nothing"
+    );
+}
