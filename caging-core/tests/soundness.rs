@@ -101,6 +101,67 @@ fn random_ring(rng: &mut Rng) -> Config {
     }
 }
 
+/// `robots` as a robot sees them: each up to `error` off in a random direction.
+fn seen_within(rng: &mut Rng, robots: &[Pose], error: f64) -> Vec<Pose> {
+    robots
+        .iter()
+        .map(|p| {
+            let off = DVec2::from_angle(rng.uniform(0.0, 6.3)) * rng.uniform(0.0, error);
+            Pose::new(p.position + off, p.theta)
+        })
+        .collect()
+}
+
+/// Every robot's closure test against its ring neighbours (ring order about `est`), as an
+/// agent seeing `poses` runs it, with the neighbours each test used.
+fn ring_reports(
+    geo: &CageGeometry,
+    est: ObjectEstimate,
+    poses: &[Pose],
+    delta1: f64,
+    angle_margin: f64,
+) -> Vec<(ClosureReport, (usize, usize))> {
+    let mut ring = Ring::new();
+    let pos: Vec<DVec2> = poses.iter().map(|p| p.position).collect();
+    ring.update(est.position, &pos, &vec![true; pos.len()]);
+    (0..poses.len())
+        .map(|i| {
+            let (l, r) = ring.neighbours(i).unwrap();
+            let report = closure_test(&ClosureInput {
+                geometry: geo,
+                object: est,
+                own: poses[i],
+                left: poses[l],
+                right: poses[r],
+                overlap_threshold: delta1,
+                angle_margin,
+                contact_tolerance: 0.0,
+            });
+            (report, (l, r))
+        })
+        .collect()
+}
+
+/// Signed angle from `from` to `to` about the origin.
+fn step(from: DVec2, to: DVec2) -> f64 {
+    from.perp_dot(to).atan2(from.dot(to))
+}
+
+/// Whether robot `own`'s chain, with the pairs' witnesses alone as links (the links before
+/// `CageGeometry::link`), has a step that is not forward.
+fn witnesses_reverse_a_step(
+    geo: &CageGeometry,
+    est: ObjectEstimate,
+    own: Pose,
+    (left, right): (Pose, Pose),
+) -> bool {
+    let (pl, pr) = (geo.pair(own, left, &est), geo.pair(own, right, &est));
+    let a = geo.witness(pl.other_point, pl.own_point, est.theta) - est.position;
+    let b = geo.witness(pr.own_point, pr.other_point, est.theta) - est.position;
+    let s = geo.chain_point(own, est.theta) - est.position;
+    step(a, s).min(step(s, b)) <= 0.0
+}
+
 fn claims(cfg: &Config, estimate: ObjectEstimate, delta1: f64) -> bool {
     let geo = CageGeometry::new(&cfg.object, cfg.shape.clone()).unwrap();
     let mut ring = Ring::new();
@@ -446,7 +507,6 @@ fn full_rotation_claims_about_a_thin_rod_are_caged_in_se2() {
 fn claims_from_noisy_poses_with_a_short_step_are_never_escapable() {
     let mut rng = Rng::new(2028);
     let (h, delta1, error, angle_margin) = (0.02, -0.04, 0.003, 0.05);
-    let step = |from: DVec2, to: DVec2| from.perp_dot(to).atan2(from.dot(to));
     let (mut claimed, mut short) = (0, 0);
     for trial in 0..2500 {
         let object = random_polygon(&mut rng, 0.5);
@@ -462,13 +522,7 @@ fn claims_from_noisy_poses_with_a_short_step_are_never_escapable() {
                 Pose::new(DVec2::from_angle(a) * rho * rng.uniform(0.9, 1.6), 0.0)
             })
             .collect();
-        let seen: Vec<Pose> = robots
-            .iter()
-            .map(|r| {
-                let off = DVec2::from_angle(rng.uniform(0.0, 6.3)) * rng.uniform(0.0, error);
-                Pose::new(r.position + off, r.theta)
-            })
-            .collect();
+        let seen = seen_within(&mut rng, &robots, error);
         let truth = Config {
             object,
             pose,
@@ -484,23 +538,9 @@ fn claims_from_noisy_poses_with_a_short_step_are_never_escapable() {
             delta: 0.0,
         };
         let geo = CageGeometry::new(&truth.object, truth.shape.clone()).unwrap();
-        let mut ring = Ring::new();
-        let pos: Vec<DVec2> = seen.iter().map(|r| r.position).collect();
-        ring.update(est.position, &pos, &vec![true; n]);
-        let reports: Vec<ClosureReport> = (0..n)
-            .map(|i| {
-                let (l, r) = ring.neighbours(i).unwrap();
-                closure_test(&ClosureInput {
-                    geometry: &geo,
-                    object: est,
-                    own: seen[i],
-                    left: seen[l],
-                    right: seen[r],
-                    overlap_threshold: delta1,
-                    angle_margin,
-                    contact_tolerance: 0.0,
-                })
-            })
+        let reports: Vec<ClosureReport> = ring_reports(&geo, est, &seen, delta1, angle_margin)
+            .into_iter()
+            .map(|(report, _)| report)
             .collect();
         if !reports.iter().all(|r| r.closed) {
             continue;
@@ -569,7 +609,6 @@ fn a_ring_of_rectangles_in_two_layers_claims_with_every_step_forward() {
         Pose::new(p + p.normalize() * 0.002, theta)
     })
     .collect();
-    let n = robots.len();
     let estimate = ObjectEstimate {
         position: DVec2::ZERO,
         theta: 0.0,
@@ -587,38 +626,18 @@ fn a_ring_of_rectangles_in_two_layers_claims_with_every_step_forward() {
     );
     let (delta1, angle_margin) = (-0.031, 0.02);
     let geo = CageGeometry::new(&object, shape.clone()).unwrap();
-    let mut ring = Ring::new();
-    let pos: Vec<DVec2> = robots.iter().map(|r| r.position).collect();
-    ring.update(estimate.position, &pos, &vec![true; n]);
-    let step = |from: DVec2, to: DVec2| from.perp_dot(to).atan2(from.dot(to));
     let mut reversed_by_witnesses = Vec::new();
-    for i in 0..n {
-        let (l, r) = ring.neighbours(i).unwrap();
-        let report = closure_test(&ClosureInput {
-            geometry: &geo,
-            object: estimate,
-            own: robots[i],
-            left: robots[l],
-            right: robots[r],
-            overlap_threshold: delta1,
-            angle_margin,
-            contact_tolerance: 0.0,
-        });
+    for (i, (report, (l, r))) in ring_reports(&geo, estimate, &robots, delta1, angle_margin)
+        .into_iter()
+        .enumerate()
+    {
         assert!(
             report.closed,
             "robot {i} (neighbours {l}, {r}) does not claim: G = {:.3}, {:.3} m, winding margin \
              {:.4} rad",
             report.left.value, report.right.value, report.winding_margin
         );
-        // The same chain with the witnesses alone as links.
-        let (left, right) = (
-            geo.pair(robots[i], robots[l], &estimate),
-            geo.pair(robots[i], robots[r], &estimate),
-        );
-        let a = geo.witness(left.other_point, left.own_point, 0.0);
-        let b = geo.witness(right.own_point, right.other_point, 0.0);
-        let s = geo.chain_point(robots[i], 0.0);
-        if step(a, s).min(step(s, b)) <= 0.0 {
+        if witnesses_reverse_a_step(&geo, estimate, robots[i], (robots[l], robots[r])) {
             reversed_by_witnesses.push(i);
         }
     }
@@ -642,7 +661,6 @@ fn a_ring_of_rectangles_in_two_layers_claims_with_every_step_forward() {
 fn claims_of_two_layer_rings_of_rectangles_are_never_escapable() {
     let mut rng = Rng::new(2031);
     let (h, delta1, error, angle_margin) = (0.02, -0.04, 0.003, 0.05);
-    let step = |from: DVec2, to: DVec2| from.perp_dot(to).atan2(from.dot(to));
     let (mut claimed, mut needed_links) = (0, 0);
     for trial in 0..2000 {
         let object = random_polygon(&mut rng, 0.5);
@@ -666,13 +684,7 @@ fn claims_of_two_layer_rings_of_rectangles_are_never_escapable() {
                 )
             })
             .collect();
-        let seen: Vec<Pose> = robots
-            .iter()
-            .map(|p| {
-                let off = DVec2::from_angle(rng.uniform(0.0, 6.3)) * rng.uniform(0.0, error);
-                Pose::new(p.position + off, p.theta)
-            })
-            .collect();
+        let seen = seen_within(&mut rng, &robots, error);
         let truth = Config {
             object,
             pose,
@@ -688,33 +700,11 @@ fn claims_of_two_layer_rings_of_rectangles_are_never_escapable() {
             delta: 0.0,
         };
         let geo = CageGeometry::new(&truth.object, truth.shape.clone()).unwrap();
-        let mut ring = Ring::new();
-        let pos: Vec<DVec2> = seen.iter().map(|p| p.position).collect();
-        ring.update(est.position, &pos, &vec![true; n]);
-        let mut all_claim = true;
-        let mut witnesses_reverse = false;
-        for i in 0..n {
-            let (l, rt) = ring.neighbours(i).unwrap();
-            let report = closure_test(&ClosureInput {
-                geometry: &geo,
-                object: est,
-                own: seen[i],
-                left: seen[l],
-                right: seen[rt],
-                overlap_threshold: delta1,
-                angle_margin,
-                contact_tolerance: 0.0,
-            });
-            all_claim &= report.closed;
-            let (left, right) = (
-                geo.pair(seen[i], seen[l], &est),
-                geo.pair(seen[i], seen[rt], &est),
-            );
-            let a = geo.witness(left.other_point, left.own_point, est.theta) - est.position;
-            let b = geo.witness(right.own_point, right.other_point, est.theta) - est.position;
-            let s = report.chain_point - est.position;
-            witnesses_reverse |= step(a, s).min(step(s, b)) <= 0.0;
-        }
+        let reports = ring_reports(&geo, est, &seen, delta1, angle_margin);
+        let all_claim = reports.iter().all(|(report, _)| report.closed);
+        let witnesses_reverse = reports.iter().enumerate().any(|(i, (_, (l, r)))| {
+            witnesses_reverse_a_step(&geo, est, seen[i], (seen[*l], seen[*r]))
+        });
         if !all_claim {
             continue;
         }
