@@ -78,6 +78,18 @@ pub enum RobotShape {
     Polygon(ConvexPolygon),
 }
 
+impl RobotShape {
+    /// The radius of the largest disc about the reference point inside the footprint (0 for
+    /// a point): how deep the footprint surely reaches at every heading.
+    pub fn inradius(&self) -> f64 {
+        match self {
+            RobotShape::Point => 0.0,
+            RobotShape::Disc { radius } => *radius,
+            RobotShape::Polygon(p) => p.inradius_about(DVec2::ZERO),
+        }
+    }
+}
+
 /// Why [`CageGeometry::new`] refuses an object and robot shape.
 #[derive(Debug, thiserror::Error, PartialEq, Clone)]
 pub enum ShapeError {
@@ -320,12 +332,7 @@ impl CageGeometry {
                 (nrm, nrm.dot(v[i]))
             })
             .collect();
-        let footprint_inradius = match &shape {
-            RobotShape::Point => 0.0,
-            RobotShape::Disc { radius } => *radius,
-            RobotShape::Polygon(p) => p.inradius_about(DVec2::ZERO),
-        };
-        let overlap_radius = object.inradius_about(object.centroid()) + footprint_inradius;
+        let overlap_radius = object.inradius_about(object.centroid()) + shape.inradius();
         Ok(Self {
             overlap_radius,
             object: object.clone(),

@@ -203,13 +203,7 @@ impl WindingProblem {
             .collect();
         let (r, rho) = (self.bounding_radius, self.contact_radius);
         let r_k = o.iter().map(|v| v.length()).fold(0.0, f64::max) + r;
-        let inradius = (0..o.len())
-            .map(|i| {
-                let (a, b) = (o[i], o[(i + 1) % o.len()]);
-                let e = b - a;
-                (e.perp_dot(-a) / e.length()).abs()
-            })
-            .fold(f64::INFINITY, f64::min);
+        let inradius = self.object.inradius_about(centroid);
         let r_out = r_k / (PI / MAX_ROBOTS as f64).sin();
         // Bands of offset t = sd_{O'}(p) − ρ ≥ 0 (so every point of a cell may hold a robot):
         // thin against the object, where a cell's slack decides tight cases, growing by

@@ -209,11 +209,11 @@ impl Margins {
             .map(|v| v.length())
             .fold(0.0, f64::max);
         let r = geometry.robot_bounding_radius();
-        let (disc, rho) = match shape {
-            RobotShape::Disc { radius } => (*radius, *radius),
-            RobotShape::Point => (0.0, 0.0),
-            RobotShape::Polygon(p) => (0.0, p.inradius_about(glam::DVec2::ZERO)),
+        let disc = match shape {
+            RobotShape::Disc { radius } => *radius,
+            _ => 0.0,
         };
+        let rho = shape.inradius();
         let g_touch = -h_min;
         let top = -eps_pair - hysteresis;
         let bottom = g_touch + eps_pair + hysteresis;
