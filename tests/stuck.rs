@@ -76,22 +76,22 @@ fn a_closed_team_pushing_its_object_into_a_wall_ends_stuck_well_before_its_time_
 }
 
 #[test]
-fn three_rectangles_whose_headings_keep_one_pair_open_end_stuck_naming_the_pair() {
+fn four_rectangles_resting_with_one_pair_short_of_the_claim_end_stuck_naming_the_pair() {
     let _group = one_group_at_a_time();
     let out = out_dir("stuck-rectangles");
     std::fs::create_dir_all(&out).unwrap();
-    // Campaign seed 2029, trial 40: three rectangular differential-drive robots about a
-    // 7-gon, pose mode. The feasibility test (a necessary condition) admits three, but the
-    // robots come to rest against the object with one pair short of overlapping enough. (Seed
-    // 2026 trial 9 showed this until eq. 3 acted on the heading: its team now closes, and
-    // loses the cage later.)
+    // Campaign seed 2032, trial 38: four rectangular differential-drive robots about a thin
+    // 10-gon (aspect 5.2), bearings mode. The feasibility test (a necessary condition) admits
+    // four, but the robots come to rest about the object with one pair short of overlapping
+    // enough. (Seed 2029 trial 40, three rectangles, showed this until robots pressed from
+    // behind kept pace in transport: its team now closes, and loses the cage later.)
     let dist = generate::Distribution {
         robots: 3..=64,
         time_limit_s: None,
     };
-    let (seed, trial) = (2029, 40);
+    let (seed, trial) = (2032, 38);
     let draw = generate::draw(seed, trial, &dist).unwrap();
-    assert_eq!(draw.params.robots, 3);
+    assert_eq!(draw.params.robots, 4);
     let path = out.with_extension("toml");
     std::fs::write(&path, campaign::scenario_toml(&draw, trial, seed)).unwrap();
     let resolved = draw.scenario.resolve().unwrap();

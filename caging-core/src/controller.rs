@@ -909,13 +909,16 @@ impl Controller {
         };
         out.mode = mode;
         out.desired_velocity = u;
+        let transporting =
+            mode == Mode::GoToGoal || (mode == Mode::MaintainClosure && input.team_closed);
         out.command = if u == DVec2::ZERO {
             self.zero_command()
         } else {
-            let transporting =
-                mode == Mode::GoToGoal || (mode == Mode::MaintainClosure && input.team_closed);
             self.track(u, input.own.theta, transporting)
         };
+        if transporting {
+            out.command = self.keep_pace_ahead(out.command, input.own, q, (clearance, normal));
+        }
         out.command =
             self.turn_closing_pairs(out.command, mode, input, (left, right), (gl, gr), widen);
         out.closure = report;
@@ -924,6 +927,44 @@ impl Controller {
         out.coeff_left = cl;
         out.coeff_right = cr;
         out
+    }
+
+    /// A polygonal unicycle in transport that the object presses from behind (in contact, on the
+    /// object's goal side) drives fast enough to keep pace with the formation along u_T: its
+    /// speed along its heading becomes k2·|u_T| / cos φ (φ its heading off u_T, capped at the
+    /// speed limit) instead of tracking's k2·|u_T|·cos φ. Pinned at φ by the object against its
+    /// side, it could not turn to u_T, and the object, pushed by the robots behind, moved no
+    /// faster than it got out of the way: a team of 19 rectangles slowed its object from 0.13
+    /// to 0.02 m/s while the robots ahead that were not touching drove on, and ran out of time
+    /// (campaign seed 2031 trial 32). A disc turns whatever presses it, so it is left to
+    /// tracking (docs/architecture.md §4.5).
+    fn keep_pace_ahead(
+        &self,
+        command: Command,
+        own: Pose,
+        object_position: DVec2,
+        (clearance, normal): (f64, DVec2),
+    ) -> Command {
+        let c = &self.config;
+        let Command::Unicycle { v, omega } = command else {
+            return command;
+        };
+        if !self.geometry.is_polygonal() {
+            return command;
+        }
+        let u_t = self.goal_term(object_position);
+        if clearance >= c.contact_tolerance || normal.dot(u_t) <= 0.0 || v <= 0.0 {
+            return command;
+        }
+        let along = DVec2::from_angle(own.theta).dot(u_t.normalize_or_zero());
+        if along <= 0.0 {
+            return command;
+        }
+        let pace = (c.k2 * u_t.length() / along).min(c.max_speed);
+        Command::Unicycle {
+            v: v.max(pace),
+            omega,
+        }
     }
 
     /// Eq. 3 on the heading. A polygonal robot's C-obstacle turns with it, so its heading moves

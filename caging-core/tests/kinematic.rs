@@ -748,6 +748,77 @@ fn a_unicycle_heading_against_the_goal_in_transport_drives_backwards_without_tur
     );
 }
 
+/// In transport a rectangle unicycle that the object presses from behind, pinned at a heading φ
+/// off u_T, keeps pace with the formation along u_T (v·cos φ = k2) instead of tracking's
+/// k2·cos φ: the object pushed into it moved no faster than it got out of the way (campaign seed
+/// 2031 trial 32 slowed to 0.02 m/s and ran out of time). Out of contact it tracks as before.
+#[test]
+fn a_rectangle_unicycle_pressed_by_the_object_ahead_keeps_pace_with_the_formation() {
+    let object = ConvexPolygon::regular(6, 0.3).unwrap();
+    let config = scenario_config(DVec2::new(2.0, 0.0));
+    let shape = rectangle_robot(0.2, 0.08);
+    let mut ctl = Controller::new(config, &object, shape, Kinematics::DifferentialDrive).unwrap();
+    let estimate = ObjectEstimate {
+        position: DVec2::ZERO,
+        theta: 0.0,
+        delta: 0.0,
+    };
+    let mut input = ControlInput::evenly_spaced(6, ctl.slot_radius(6), estimate);
+    let geometry = ctl.geometry().clone();
+    let heading = 1.0;
+    let slot = input.own.position;
+    let mut command_at = |ctl: &mut Controller, position: DVec2| {
+        input.own = Pose::new(position, heading);
+        input.teammates[0] = input.own;
+        let mut out = ctl.step(&input);
+        for _ in 0..10 {
+            out = ctl.step(&input);
+        }
+        assert!(
+            out.mode == Mode::GoToGoal || out.mode == Mode::MaintainClosure,
+            "the closed team must be transporting, robot 0 is in {:?}",
+            out.mode
+        );
+        match out.command {
+            Command::Unicycle { v, .. } => (v, out.closure.object_clearance),
+            other => panic!("a unicycle got {other:?}"),
+        }
+    };
+    // Robot 0 sits on the goal side (bearing 0, the goal along +x): move it in along +x until
+    // it touches the hexagon.
+    let (mut outside, mut inside) = (slot.x, 0.0);
+    for _ in 0..60 {
+        let x = 0.5 * (outside + inside);
+        let clearance =
+            geometry.object_clearance(Pose::new(DVec2::new(x, 0.0), heading), &estimate);
+        if clearance < 0.5 * config.contact_tolerance {
+            inside = x;
+        } else {
+            outside = x;
+        }
+    }
+    let (v, clearance) = command_at(&mut ctl, DVec2::new(outside, 0.0));
+    assert!(
+        clearance >= 0.0 && clearance < config.contact_tolerance,
+        "robot 0 must touch the object: clearance {clearance}"
+    );
+    assert!(
+        (v * heading.cos() - config.k2).abs() < 1e-9,
+        "along u_T it moves at v·cos φ = {} against the formation's k2 = {}",
+        v * heading.cos(),
+        config.k2
+    );
+    let (v_free, clearance) = command_at(&mut ctl, slot);
+    assert!(
+        clearance > config.contact_tolerance,
+        "at its slot robot 0 is clear of the object"
+    );
+    assert!(
+        v_free * heading.cos() < config.k2 && v_free < v,
+        "out of contact it tracks: v = {v_free} against {v} in contact"
+    );
+}
+
 /// An enclosing rectangle unicycle does not turn in place to open a pair that still overlaps: with
 /// the object stalled, a robot dropped back to Enclose turned towards u at 1.2 rad/s and its pair
 /// went from G = −0.021 m to 0 in ten steps, the two robots unmoved (the stalled-object test
