@@ -84,7 +84,7 @@ fn four_rectangles_resting_with_one_pair_short_of_the_claim_end_stuck_naming_the
     // 10-gon (aspect 5.2), bearings mode. The feasibility test (a necessary condition) admits
     // four, but the robots come to rest about the object with one pair short of overlapping
     // enough. (Seed 2029 trial 40, three rectangles, showed this until robots pressed from
-    // behind kept pace in transport: its team now closes, and loses the cage later.)
+    // behind kept pace in transport: it now reaches the goal, its cage open from 39.6 s.)
     let dist = generate::Distribution {
         robots: 3..=64,
         time_limit_s: None,
