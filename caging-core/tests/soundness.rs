@@ -142,6 +142,61 @@ fn ring_reports(
         .collect()
 }
 
+/// A ring as its agents see it (every robot up to `error` off, the object exactly), with each
+/// robot's closure test and the neighbours it used.
+struct SeenRing {
+    truth: Config,
+    seen: Vec<Pose>,
+    est: ObjectEstimate,
+    geo: CageGeometry,
+    reports: Vec<(ClosureReport, (usize, usize))>,
+}
+
+impl SeenRing {
+    /// `None` when the truth is not one a run can reach (the object overlaps a robot).
+    fn draw(
+        rng: &mut Rng,
+        truth: Config,
+        error: f64,
+        delta1: f64,
+        angle_margin: f64,
+    ) -> Option<Self> {
+        let seen = seen_within(rng, &truth.robots, error);
+        if truth.object_overlaps_a_robot() {
+            return None;
+        }
+        let est = ObjectEstimate {
+            position: truth.pose.position,
+            theta: truth.pose.theta,
+            delta: 0.0,
+        };
+        let geo = CageGeometry::new(&truth.object, truth.shape.clone()).unwrap();
+        let reports = ring_reports(&geo, est, &seen, delta1, angle_margin);
+        Some(Self {
+            truth,
+            seen,
+            est,
+            geo,
+            reports,
+        })
+    }
+
+    fn all_claim(&self) -> bool {
+        self.reports.iter().all(|(report, _)| report.closed)
+    }
+
+    /// The flood fill at resolution `h` finds no escape for the true object.
+    fn assert_caged(&self, trial: usize, h: f64) {
+        let t = &self.truth;
+        assert!(
+            !flood_escapes(&t.object, t.pose, &t.robots, &t.shape, h, true),
+            "trial {trial}: closure claimed from poses {:?} but the object escapes from {:?}",
+            self.seen,
+            t.robots
+        );
+    }
+}
+
 /// Signed angle from `from` to `to` about the origin.
 fn step(from: DVec2, to: DVec2) -> f64 {
     from.perp_dot(to).atan2(from.dot(to))
@@ -522,37 +577,21 @@ fn claims_from_noisy_poses_with_a_short_step_are_never_escapable() {
                 Pose::new(DVec2::from_angle(a) * rho * rng.uniform(0.9, 1.6), 0.0)
             })
             .collect();
-        let seen = seen_within(&mut rng, &robots, error);
         let truth = Config {
             object,
             pose,
             shape,
             robots,
         };
-        if truth.object_overlaps_a_robot() {
+        let Some(ring) = SeenRing::draw(&mut rng, truth, error, delta1, angle_margin) else {
             continue;
-        }
-        let est = ObjectEstimate {
-            position: pose.position,
-            theta: pose.theta,
-            delta: 0.0,
         };
-        let geo = CageGeometry::new(&truth.object, truth.shape.clone()).unwrap();
-        let reports: Vec<ClosureReport> = ring_reports(&geo, est, &seen, delta1, angle_margin)
-            .into_iter()
-            .map(|(report, _)| report)
-            .collect();
-        if !reports.iter().all(|r| r.closed) {
+        if !ring.all_claim() {
             continue;
         }
         claimed += 1;
-        let escapes = flood_escapes(&truth.object, pose, &truth.robots, &truth.shape, h, true);
-        assert!(
-            !escapes,
-            "trial {trial}: closure claimed from poses {seen:?} but the object escapes from {:?}",
-            truth.robots
-        );
-        if reports.iter().any(|r| {
+        ring.assert_caged(trial, h);
+        if ring.reports.iter().any(|(r, _)| {
             let (a, s, b) = (r.witness_left, r.chain_point, r.witness_right);
             step(a, s).min(step(s, b)) < angle_margin
         }) {
@@ -684,40 +723,26 @@ fn claims_of_two_layer_rings_of_rectangles_are_never_escapable() {
                 )
             })
             .collect();
-        let seen = seen_within(&mut rng, &robots, error);
         let truth = Config {
             object,
             pose,
             shape,
             robots,
         };
-        if truth.object_overlaps_a_robot() {
+        let Some(ring) = SeenRing::draw(&mut rng, truth, error, delta1, angle_margin) else {
             continue;
-        }
-        let est = ObjectEstimate {
-            position: pose.position,
-            theta: pose.theta,
-            delta: 0.0,
         };
-        let geo = CageGeometry::new(&truth.object, truth.shape.clone()).unwrap();
-        let reports = ring_reports(&geo, est, &seen, delta1, angle_margin);
-        let all_claim = reports.iter().all(|(report, _)| report.closed);
-        let witnesses_reverse = reports.iter().enumerate().any(|(i, (_, (l, r)))| {
-            witnesses_reverse_a_step(&geo, est, seen[i], (seen[*l], seen[*r]))
-        });
-        if !all_claim {
+        if !ring.all_claim() {
             continue;
         }
         claimed += 1;
-        if witnesses_reverse {
+        let seen = &ring.seen;
+        if ring.reports.iter().enumerate().any(|(i, (_, (l, r)))| {
+            witnesses_reverse_a_step(&ring.geo, ring.est, seen[i], (seen[*l], seen[*r]))
+        }) {
             needed_links += 1;
         }
-        let escapes = flood_escapes(&truth.object, pose, &truth.robots, &truth.shape, h, true);
-        assert!(
-            !escapes,
-            "trial {trial}: closure claimed from poses {seen:?} but the object escapes from {:?}",
-            truth.robots
-        );
+        ring.assert_caged(trial, h);
     }
     println!(
         "{claimed} claims, {needed_links} where the witnesses alone reverse a step, 0 escapes"
