@@ -1127,7 +1127,7 @@ impl Controller {
         // Keep clear of lost bodies: pushing one into the object would jam it.
         let sep = ((2.0 * self.geometry.robot_bounding_radius() + c.reform_separation) / rho)
             .min(0.5 * (o_hi - o_lo));
-        let target = (0.5 * gap).clamp(o_lo + sep, o_hi - sep);
+        let target = reform_target(gap, (o_lo, o_hi), sep);
         let dang = target - o_own;
         let er = (own - q) / rho;
         let et = er.perp();
@@ -1293,5 +1293,32 @@ impl Controller {
         let w = ((rho - clear) / c.approach_radius_margin.max(1e-6)).clamp(0.0, 1.0);
         let u = er * (rs - rho) + et * (dang * rho.max(rs) * w);
         saturate(u * c.approach_gain, c.max_speed)
+    }
+}
+
+/// The re-form slot's CCW offset from the living left neighbour: the middle of the living gap,
+/// kept `sep` clear of the lost bodies at offsets `o_lo` and `o_hi`. When `sep` is half their
+/// arc (the most it is) the two bounds meet, and rounding can leave the lower a hair above the
+/// upper: the lower then wins, where `clamp` would panic.
+fn reform_target(gap: f64, (o_lo, o_hi): (f64, f64), sep: f64) -> f64 {
+    let lo = o_lo + sep;
+    (0.5 * gap).clamp(lo, (o_hi - sep).max(lo))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::reform_target;
+
+    #[test]
+    fn a_re_form_target_between_lost_bodies_half_an_arc_apart_survives_rounding() {
+        // Offsets for which o_lo + sep rounds above o_hi − sep with sep = (o_hi − o_lo) / 2
+        // (a 64-robot realtime run's agent panicked on such a pair).
+        let (o_lo, o_hi) = (0.651592972722763, 5.106623491854247);
+        let sep = 0.5 * (o_hi - o_lo);
+        assert!(o_lo + sep > o_hi - sep, "the rounding this test is about");
+        assert_eq!(reform_target(1.0, (o_lo, o_hi), sep), o_lo + sep);
+        // Away from the edge it is the gap's middle, within the bounds.
+        assert_eq!(reform_target(3.0, (0.5, 5.0), 0.2), 1.5);
+        assert_eq!(reform_target(0.2, (0.5, 5.0), 0.2), 0.7);
     }
 }
