@@ -27,6 +27,7 @@ fn quick_bench_writes_every_transport() {
     let transports = report["transport"].as_array().expect("transport array");
     for name in [
         "ours",
+        "ours-whole",
         "ours-copy",
         "iceoryx2",
         "iceoryx2-read",

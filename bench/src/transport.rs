@@ -45,8 +45,14 @@ const UDP_MAX: usize = 65_507;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Transport {
     /// This runtime's typed ports (`caging_runtime::{Publisher, Subscriber}`); the receiver
-    /// validates the sample in place and reads it through the lent view.
+    /// reads in place and checks what it reads, as raw iceoryx2's reads the sequence number
+    /// (WorldState: `Subscriber::next_view`, whose accessors check the fields they return;
+    /// Control: `next_in_place`, which checks the sample's few fields up front).
     Ours,
+    /// WorldState only: our ports with the receiver checking the whole sample in place before
+    /// reading it (`Subscriber::next_in_place`): every robot slot's cache lines. Compare it
+    /// with iceoryx2-read.
+    OursWhole,
     /// Our ports with the copying receive the process loops use (`Subscriber::latest`: copy
     /// out of shared memory, then validate the copy).
     OursCopy,
@@ -67,6 +73,7 @@ impl Transport {
     fn name(self) -> &'static str {
         match self {
             Transport::Ours => "ours",
+            Transport::OursWhole => "ours-whole",
             Transport::OursCopy => "ours-copy",
             Transport::Iceoryx2 => "iceoryx2",
             Transport::Iceoryx2Read => "iceoryx2-read",
@@ -337,10 +344,31 @@ enum OursSub {
     Control(Subscriber<Control>),
 }
 
+/// How the peer of our ports takes a ping.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum OursReceive {
+    /// In place, checking what it reads ([`Transport::Ours`]).
+    Read,
+    /// In place, the whole sample checked first ([`Transport::OursWhole`]).
+    Whole,
+    /// Copied out, the copy checked ([`Transport::OursCopy`]).
+    Copy,
+}
+
+impl OursReceive {
+    fn of(transport: Transport) -> Option<Self> {
+        match transport {
+            Transport::Ours => Some(Self::Read),
+            Transport::OursWhole => Some(Self::Whole),
+            Transport::OursCopy => Some(Self::Copy),
+            _ => None,
+        }
+    }
+}
+
 struct OursEnd {
     _node: IpcNode,
-    /// The peer receives with the copying `latest()` instead of the in-place view.
-    copy: bool,
+    receive: OursReceive,
     ping_pub: Option<OursPing>,
     ping_sub: Option<OursSub>,
     pong_pub: Option<Publisher<Control>>,
@@ -358,7 +386,7 @@ impl OursEnd {
         payload: Payload,
         mode: Mode,
         peer: bool,
-        copy: bool,
+        receive: OursReceive,
     ) -> anyhow::Result<Self> {
         let node = create_node(ns, if peer { "bench-peer" } else { "bench" })?;
         let ping_topic = match payload {
@@ -367,7 +395,7 @@ impl OursEnd {
         };
         let pong_topic = Topic::Control(1);
         let mut end = OursEnd {
-            copy,
+            receive,
             ping_pub: None,
             ping_sub: None,
             pong_pub: None,
@@ -431,17 +459,26 @@ impl Pinger for OursEnd {
 impl Echo for OursEnd {
     fn next_ping(&mut self) -> anyhow::Result<Option<(u64, u64)>> {
         let sub = self.ping_sub.as_mut().expect("peer side");
-        let copy = self.copy;
+        let receive = self.receive;
         iox_receive(self.wake.as_ref(), PEER_IDLE, || {
-            // The receive time is taken once the consumer holds the validated sample, as raw
+            // The receive time is taken once the consumer holds the checked field, as raw
             // iceoryx2's is taken once it holds the sample: in place, while the view is held.
-            Ok(match (&mut *sub, copy) {
-                (OursSub::World(s), false) => s.next_in_place()?.map(|w| (w.tick, monotonic_ns())),
-                (OursSub::Control(s), false) => {
+            Ok(match (&mut *sub, receive) {
+                (OursSub::World(s), OursReceive::Read) => {
+                    s.next_view()?.map(|w| (w.tick(), monotonic_ns()))
+                }
+                (OursSub::World(s), OursReceive::Whole) => {
+                    s.next_in_place()?.map(|w| (w.tick, monotonic_ns()))
+                }
+                (OursSub::Control(s), OursReceive::Read | OursReceive::Whole) => {
                     s.next_in_place()?.map(|c| (c.sequence, monotonic_ns()))
                 }
-                (OursSub::World(s), true) => s.latest()?.map(|w| (w.tick, monotonic_ns())),
-                (OursSub::Control(s), true) => s.latest()?.map(|c| (c.sequence, monotonic_ns())),
+                (OursSub::World(s), OursReceive::Copy) => {
+                    s.latest()?.map(|w| (w.tick, monotonic_ns()))
+                }
+                (OursSub::Control(s), OursReceive::Copy) => {
+                    s.latest()?.map(|c| (c.sequence, monotonic_ns()))
+                }
             })
         })
     }
@@ -931,10 +968,10 @@ pub fn peer_main(args: PeerArgs) -> std::process::ExitCode {
 fn peer(args: &PeerArgs) -> anyhow::Result<()> {
     let payload = Payload::parse(&args.payload)?;
     match args.transport {
-        Transport::Ours | Transport::OursCopy => {
+        Transport::Ours | Transport::OursWhole | Transport::OursCopy => {
             let ns = RunNamespace::new(&args.endpoint)?;
-            let copy = args.transport == Transport::OursCopy;
-            let mut end = OursEnd::open(&ns, payload, args.mode, true, copy)?;
+            let receive = OursReceive::of(args.transport).expect("one of ours");
+            let mut end = OursEnd::open(&ns, payload, args.mode, true, receive)?;
             ready("")?;
             serve(&mut end)
         }
@@ -1108,15 +1145,9 @@ fn run_iox(
     let ns = RunNamespace::new(&RunNamespace::generate_run_id())?;
     let outcome = (|| {
         // The bench side of iceoryx2-read is raw iceoryx2's: only the peer reads more.
-        let mut end: Box<dyn Pinger> = match transport {
-            Transport::Ours | Transport::OursCopy => Box::new(OursEnd::open(
-                &ns,
-                payload,
-                mode,
-                false,
-                transport == Transport::OursCopy,
-            )?),
-            _ => Box::new(RawEnd::open(&ns, payload, mode, false, false)?),
+        let mut end: Box<dyn Pinger> = match OursReceive::of(transport) {
+            Some(receive) => Box::new(OursEnd::open(&ns, payload, mode, false, receive)?),
+            None => Box::new(RawEnd::open(&ns, payload, mode, false, false)?),
         };
         let peer = Peer::spawn(transport, mode, payload, ns.run_id())?;
         let m = measure(end.as_mut(), samples)?;
@@ -1238,35 +1269,43 @@ fn run_crossbeam(mode: Mode, payload: Payload, samples: u64) -> anyhow::Result<M
     m
 }
 
-/// The cases the headline ratios compare (ours, ours-copy, raw iceoryx2 and raw reading what
-/// ours validates, at one sample
-/// size and mode) run in this many rounds, in turn, and each case's rounds are pooled: a load
-/// that changes during the bench then weighs on all three alike, instead of on whichever ran
-/// while it lasted.
+/// The cases the headline ratios compare at one sample size and mode run in this many rounds,
+/// in turn, and each case's rounds are pooled: a load that changes during the bench then weighs
+/// on all of them alike, instead of on whichever ran while it lasted.
 const ROUNDS: u64 = 5;
-const INTERLEAVED: [Transport; 4] = [
-    Transport::Ours,
-    Transport::OursCopy,
-    Transport::Iceoryx2,
-    Transport::Iceoryx2Read,
-];
 
-/// `INTERLEAVED`'s cases at `mode` and `payload`, run round by round in turn (the first of
-/// each round rotates), `samples` in all for each.
+/// Those cases: ours, ours-whole (WorldState only: for Control it is ours), ours-copy, raw
+/// iceoryx2 and raw reading what ours-whole checks.
+fn interleaved_cases(payload: Payload) -> Vec<Transport> {
+    [
+        Transport::Ours,
+        Transport::OursWhole,
+        Transport::OursCopy,
+        Transport::Iceoryx2,
+        Transport::Iceoryx2Read,
+    ]
+    .into_iter()
+    .filter(|t| *t != Transport::OursWhole || payload == Payload::WorldState)
+    .collect()
+}
+
+/// `cases` at `mode` and `payload`, run round by round in turn (the first of each round
+/// rotates), `samples` in all for each; one result per case, in order.
 fn run_iox_interleaved(
+    cases: &[Transport],
     mode: Mode,
     payload: Payload,
     samples: u64,
-) -> anyhow::Result<[Measured; INTERLEAVED.len()]> {
+) -> anyhow::Result<Vec<Measured>> {
     let per_round = (samples / ROUNDS).max(10);
-    let mut pooled: [Option<Measured>; INTERLEAVED.len()] = Default::default();
+    let mut pooled: Vec<Option<Measured>> = cases.iter().map(|_| None).collect();
     for round in 0..ROUNDS as usize {
-        for k in 0..INTERLEAVED.len() {
-            let i = (round + k) % INTERLEAVED.len();
-            let m = run_iox(INTERLEAVED[i], mode, payload, per_round).with_context(|| {
+        for k in 0..cases.len() {
+            let i = (round + k) % cases.len();
+            let m = run_iox(cases[i], mode, payload, per_round).with_context(|| {
                 format!(
                     "bench {} {} {} (round {round})",
-                    INTERLEAVED[i].name(),
+                    cases[i].name(),
                     mode.name(),
                     payload.arg()
                 )
@@ -1280,7 +1319,10 @@ fn run_iox_interleaved(
             }
         }
     }
-    Ok(pooled.map(|m| m.expect("ROUNDS > 0 fills every case")))
+    Ok(pooled
+        .into_iter()
+        .map(|m| m.expect("ROUNDS > 0 fills every case"))
+        .collect())
 }
 
 /// Every case: both modes; ours at the two sample sizes; the others over the sweep too.
@@ -1288,13 +1330,16 @@ pub fn run_all(samples: u64) -> anyhow::Result<Vec<TransportResult>> {
     let mut interleaved = Vec::new();
     for mode in [Mode::Poll, Mode::Wait] {
         for payload in [Payload::Control, Payload::WorldState] {
+            let cases = interleaved_cases(payload);
+            let names: Vec<&str> = cases.iter().map(|t| t.name()).collect();
             eprintln!(
-                "  ours, ours-copy, iceoryx2, iceoryx2-read {} {}: {ROUNDS} rounds in turn",
+                "  {} {} {}: {ROUNDS} rounds in turn",
+                names.join(", "),
                 mode.name(),
                 payload.arg()
             );
-            let measured = run_iox_interleaved(mode, payload, samples)?;
-            for (transport, m) in INTERLEAVED.into_iter().zip(measured) {
+            let measured = run_iox_interleaved(&cases, mode, payload, samples)?;
+            for (transport, m) in cases.into_iter().zip(measured) {
                 interleaved.push((transport, mode, payload, Some(m)));
             }
         }
@@ -1308,6 +1353,7 @@ pub fn run_all(samples: u64) -> anyhow::Result<Vec<TransportResult>> {
     let mut out = Vec::new();
     for transport in [
         Transport::Ours,
+        Transport::OursWhole,
         Transport::OursCopy,
         Transport::Iceoryx2,
         Transport::Iceoryx2Read,
@@ -1326,6 +1372,9 @@ pub fn run_all(samples: u64) -> anyhow::Result<Vec<TransportResult>> {
                     // their fields); the sweep is raw iceoryx2.
                     continue;
                 }
+                if transport == Transport::OursWhole && payload != Payload::WorldState {
+                    continue;
+                }
                 // Big payloads cost 100s of µs per round trip; fewer samples keep the run short.
                 let n = if payload.bytes() >= 256 * 1024 {
                     (samples / 4).max(10)
@@ -1339,6 +1388,7 @@ pub fn run_all(samples: u64) -> anyhow::Result<Vec<TransportResult>> {
                 let measured = match transport {
                     _ if pooled.is_some() => Ok(pooled),
                     Transport::Ours
+                    | Transport::OursWhole
                     | Transport::OursCopy
                     | Transport::Iceoryx2
                     | Transport::Iceoryx2Read => run_iox(transport, mode, payload, n).map(Some),
@@ -1392,12 +1442,26 @@ pub fn ratios(results: &[TransportResult]) -> Vec<super::Ratio> {
                     });
                 }
             }
-            // Ours against raw plus the lines our validation reads: the validation's own work;
-            // and that against raw: what reading those lines costs.
+            // The receive that checks the whole sample (WorldState: ours-whole; Control: ours,
+            // which reads its few fields whole) against raw, and against raw reading the lines
+            // that check reads: the checks' own work; and that against raw: what reading those
+            // lines costs.
+            let (whole_name, whole) = match find("ours-whole", mode, payload) {
+                Some(whole) => {
+                    if let Some(raw) = find("iceoryx2", mode, payload).filter(|o| *o > 0.0) {
+                        out.push(super::Ratio {
+                            what: format!("{payload} {mode}: ours-whole / iceoryx2"),
+                            ratio: whole / raw,
+                        });
+                    }
+                    ("ours-whole", whole)
+                }
+                None => ("ours", ours),
+            };
             if let Some(read) = find("iceoryx2-read", mode, payload).filter(|o| *o > 0.0) {
                 out.push(super::Ratio {
-                    what: format!("{payload} {mode}: ours / iceoryx2-read"),
-                    ratio: ours / read,
+                    what: format!("{payload} {mode}: {whole_name} / iceoryx2-read"),
+                    ratio: whole / read,
                 });
                 if let Some(raw) = find("iceoryx2", mode, payload).filter(|o| *o > 0.0) {
                     out.push(super::Ratio {
@@ -1473,9 +1537,13 @@ mod tests {
     #[test]
     fn ratios_split_the_gap_to_raw_into_the_lines_read_and_the_validation_work() {
         let results = [
-            result("ours", "poll", "world_state", 1.2),
+            result("ours", "poll", "world_state", 0.84),
+            result("ours-whole", "poll", "world_state", 1.2),
             result("iceoryx2", "poll", "world_state", 0.8),
             result("iceoryx2-read", "poll", "world_state", 1.0),
+            // Control has no ours-whole: ours checks its few fields whole.
+            result("ours", "poll", "control", 0.9),
+            result("iceoryx2-read", "poll", "control", 0.75),
         ];
         let ratios = ratios(&results);
         let got = |what: &str| {
@@ -1484,12 +1552,18 @@ mod tests {
                 .find(|r| r.what == what)
                 .map(|r| (r.ratio * 1e6).round() / 1e6)
         };
-        assert_eq!(got("world_state poll: ours / iceoryx2"), Some(1.5));
-        assert_eq!(got("world_state poll: ours / iceoryx2-read"), Some(1.2));
+        assert_eq!(got("world_state poll: ours / iceoryx2"), Some(1.05));
+        assert_eq!(got("world_state poll: ours-whole / iceoryx2"), Some(1.5));
+        assert_eq!(
+            got("world_state poll: ours-whole / iceoryx2-read"),
+            Some(1.2)
+        );
+        assert_eq!(got("world_state poll: ours / iceoryx2-read"), None);
         assert_eq!(
             got("world_state poll: iceoryx2-read / iceoryx2"),
             Some(1.25)
         );
+        assert_eq!(got("control poll: ours / iceoryx2-read"), Some(1.2));
         // iceoryx2-read is a baseline split, never one of the alternatives ours is ranked on.
         assert_eq!(got("world_state poll: iceoryx2-read / ours"), None);
     }

@@ -25,8 +25,8 @@ pub mod watch;
 pub use driver::{Driver, Exit, LoopConfig, RunEnd};
 pub use namespace::{RunNamespace, Stage, Topic};
 pub use ports::{
-    IpcNode, NodeCreateError, OpenError, PublishError, Publisher, ReceiveError, Received,
-    Subscriber, ZeroValid, create_node,
+    IpcNode, NodeCreateError, ObjectTruth, OpenError, PublishError, Publisher, ReceiveError,
+    Received, Subscriber, WorldStateView, ZeroValid, create_node,
 };
 pub use rt_loop::{OverrunAction, OverrunPolicy, RtConfig, RtLoop};
 pub use samples::*;

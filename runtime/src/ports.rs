@@ -11,6 +11,9 @@ use crate::namespace::{NamespaceError, RunNamespace, Stage, Topic};
 use crate::samples::{AgentStatus, Control, Estimate, MAX_ROBOTS, StepAck, WorldState};
 use crate::validate::{Limits, Rejection, Validate};
 
+mod world_view;
+pub use world_view::{ObjectTruth, WorldStateView};
+
 pub type IpcNode = Node<ipc::Service>;
 
 /// Creating this process's iceoryx2 node failed.

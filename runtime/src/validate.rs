@@ -4,7 +4,7 @@
 //! magnitudes to its caller; it counts it instead (see [`crate::ports::Subscriber`]).
 
 use crate::samples::{
-    AgentStatus, Control, Estimate, MAX_ROBOTS, Pose2, StepAck, Twist2, WorldState,
+    AgentStatus, Control, Estimate, MAX_ROBOTS, Pose2, RobotTruth, StepAck, Twist2, WorldState,
 };
 use caging_core::Kinematics;
 
@@ -91,7 +91,8 @@ fn id_below(field: &'static str, value: u64, limit: u64) -> Result<(), Rejection
     Ok(())
 }
 
-fn robot_count(value: u32, limits: &Limits) -> Result<(), Rejection> {
+/// A sample's `robot_count`: the run's, and within the sample's capacity.
+pub(crate) fn robot_count(value: u32, limits: &Limits) -> Result<(), Rejection> {
     if value != limits.robot_count || value as usize > MAX_ROBOTS {
         return Err(Rejection::OutOfRange {
             field: "robot_count",
@@ -160,17 +161,37 @@ impl WorldState {
     /// The first check that fails, in the order the fields are laid out.
     fn first_rejection(&self, limits: &Limits) -> Result<(), Rejection> {
         robot_count(self.robot_count, limits)?;
-        pose("object_pose", &self.object_pose, limits)?;
-        twist("object_twist", &self.object_twist, limits)?;
-        flag("object_at_goal", self.object_at_goal)?;
+        world_object(
+            &self.object_pose,
+            &self.object_twist,
+            self.object_at_goal,
+            limits,
+        )?;
         for robot in self.robots() {
-            pose("robots[].pose", &robot.pose, limits)?;
-            twist("robots[].twist", &robot.twist, limits)?;
-            flag("robots[].alive", robot.alive)?;
-            flag("robots[].present", robot.present)?;
+            robot_truth(robot, limits)?;
         }
         Ok(())
     }
+}
+
+/// A WorldState's object fields, checked as [`Validate`] checks them in the whole sample.
+pub(crate) fn world_object(
+    object_pose: &Pose2,
+    object_twist: &Twist2,
+    at_goal: u8,
+    limits: &Limits,
+) -> Result<(), Rejection> {
+    pose("object_pose", object_pose, limits)?;
+    twist("object_twist", object_twist, limits)?;
+    flag("object_at_goal", at_goal)
+}
+
+/// One robot's slot of a WorldState, checked as [`Validate`] checks it in the whole sample.
+pub(crate) fn robot_truth(robot: &RobotTruth, limits: &Limits) -> Result<(), Rejection> {
+    pose("robots[].pose", &robot.pose, limits)?;
+    twist("robots[].twist", &robot.twist, limits)?;
+    flag("robots[].alive", robot.alive)?;
+    flag("robots[].present", robot.present)
 }
 
 impl Validate for WorldState {

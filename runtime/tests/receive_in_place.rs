@@ -1,10 +1,11 @@
 //! Receiving in place: `Subscriber::next_in_place` and `latest_in_place` lend validated
 //! samples where they lie in shared memory; invalid ones are counted and never lent; the
-//! copying `latest` still returns the newest valid sample.
+//! copying `latest` still returns the newest valid sample; `next_view` checks each field as it
+//! is read.
 
 mod common;
 
-use caging_runtime::{Publisher, Subscriber, WorldState};
+use caging_runtime::{Publisher, Rejection, Subscriber, WorldState};
 
 fn state(tick: u64) -> WorldState {
     let mut w = WorldState::ZERO;
@@ -75,5 +76,75 @@ fn latest_copies_the_newest_valid_sample_even_when_a_corrupt_one_follows_it() {
         assert_eq!(subscriber.latest().unwrap(), Some(state(8)));
         assert_eq!((subscriber.accepted(), subscriber.rejected()), (2, 1));
         assert_eq!(subscriber.latest().unwrap(), None);
+    });
+}
+
+#[test]
+fn next_view_checks_each_field_as_it_is_read_and_counts_a_sample_whose_read_field_fails() {
+    with_ports(|publisher, subscriber| {
+        for w in [state(1), corrupt(2), corrupt(3)] {
+            publisher.publish(&w).unwrap();
+        }
+        let first = subscriber.next_view().unwrap().expect("tick 1");
+        assert_eq!((first.tick(), first.robot_count()), (1, Ok(3)));
+        assert_eq!(first.robot(1).unwrap().pose.x, 1.0);
+        assert_eq!(first.object().unwrap().pose, WorldState::ZERO.object_pose);
+        assert_eq!(first.to_checked(), Ok(state(1)));
+        // An id beyond the run is the caller's mistake, not the sample's: it stays accepted.
+        assert!(matches!(
+            first.robot(3),
+            Err(Rejection::OutOfRange {
+                field: "robot id",
+                value: 3,
+                limit: 3
+            })
+        ));
+        drop(first);
+
+        // Tick 2's corrupt slot is robot 2: reading robot 1 succeeds, robot 2 names the field.
+        let second = subscriber.next_view().unwrap().expect("tick 2");
+        assert_eq!(second.robot(1).unwrap().pose.x, 2.0);
+        assert_eq!(
+            second.robot(2),
+            Err(Rejection::NonFinite {
+                field: "robots[].pose"
+            })
+        );
+        assert!(second.to_checked().is_err());
+        drop(second);
+        assert_eq!((subscriber.accepted(), subscriber.rejected()), (1, 1));
+        assert_eq!(
+            subscriber.last_rejection(),
+            Some(Rejection::NonFinite {
+                field: "robots[].pose"
+            })
+        );
+
+        // Tick 3 is read only for its header, which has no invalid value: it stays accepted.
+        let third = subscriber.next_view().unwrap().expect("tick 3");
+        assert_eq!(third.tick(), 3);
+        drop(third);
+        assert!(subscriber.next_view().unwrap().is_none());
+        assert_eq!((subscriber.accepted(), subscriber.rejected()), (2, 1));
+    });
+}
+
+#[test]
+fn next_view_refuses_robots_of_a_sample_from_a_run_of_another_size() {
+    with_ports(|publisher, subscriber| {
+        let mut w = state(5);
+        w.robot_count = 40;
+        publisher.publish(&w).unwrap();
+        let view = subscriber.next_view().unwrap().expect("tick 5");
+        assert!(matches!(
+            view.robot(0),
+            Err(Rejection::OutOfRange {
+                field: "robot_count",
+                value: 40,
+                ..
+            })
+        ));
+        drop(view);
+        assert_eq!((subscriber.accepted(), subscriber.rejected()), (0, 1));
     });
 }
