@@ -58,7 +58,8 @@ pub struct BenchArgs {
     /// Comma-separated sections to run (default: all). transport: one-way latency against raw
     /// iceoryx2, sockets and a channel; sense: sense to actuate at n = 3, 8, 32; sense8: n = 8
     /// against issue 18's goals; loops: 1 kHz agent loops; step: the controller's step cost;
-    /// group: the whole group's CPU; cross_host: Zenoh over veth against iceoryx2.
+    /// group: the whole group's CPU at n = 3, 8, 32, 64 in realtime; cross_host: Zenoh over veth
+    /// against iceoryx2.
     #[arg(
         long,
         value_name = "SECTION,...",

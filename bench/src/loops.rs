@@ -448,12 +448,11 @@ pub struct GroupResult {
     pub error: Option<String>,
 }
 
-/// The 64-robot scenario is read from the working directory when it is there (it is not one
-/// of the embedded scenarios yet).
-const LARGE_64: &str = "scenarios/large-64.toml";
+/// The 64-robot scenario, embedded like the others; only the group section runs it.
+const LARGE_64: &str = include_str!("../../scenarios/large-64.toml");
 
-/// CPU per simulated second of the whole group at n = 3, 8, 32 and (when `scenarios/large-64.toml`
-/// is found) 64, realtime, for both agent triggers at n = 32.
+/// CPU per simulated second of the whole group at n = 3, 8, 32 and 64, realtime, for both agent
+/// triggers at n = 32.
 pub fn whole_group(quick: bool, out: &Path) -> anyhow::Result<Vec<GroupResult>> {
     let mut cases: Vec<(Scenario, AgentTrigger)> = Vec::new();
     for (name, text) in SCENARIOS {
@@ -464,13 +463,10 @@ pub fn whole_group(quick: bool, out: &Path) -> anyhow::Result<Vec<GroupResult>> 
             cases.push((s, AgentTrigger::Period));
         }
     }
-    match std::fs::read_to_string(LARGE_64) {
-        Ok(text) => cases.push((
-            Scenario::from_toml(&text, "large-64").context("scenario large-64")?,
-            AgentTrigger::Estimate,
-        )),
-        Err(_) => eprintln!("  group: {LARGE_64} not found, n = 64 skipped"),
-    }
+    cases.push((
+        Scenario::from_toml(LARGE_64, "large-64").context("scenario large-64")?,
+        AgentTrigger::Estimate,
+    ));
     let mut results = Vec::new();
     for (mut s, trigger) in cases {
         if quick {
