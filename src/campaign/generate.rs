@@ -505,10 +505,11 @@ fn unit_object(rng: &mut Rng) -> (ObjectKind, ConvexPolygon) {
             ConvexPolygon::regular(sides, 1.0).expect("3 to 12 sides"),
         );
     }
-    let aspect = match kind {
+    let draw_aspect = |rng: &mut Rng| match kind {
         ObjectKind::Thin => rng.log_uniform(3.0, MAX_ASPECT),
         _ => rng.log_uniform(1.0, 3.0),
     };
+    let mut aspect = draw_aspect(rng);
     loop {
         let k = rng.integer(3..=12);
         let turn = rng.uniform(0.0, TAU);
@@ -524,6 +525,14 @@ fn unit_object(rng: &mut Rng) -> (ObjectKind, ConvexPolygon) {
             continue;
         };
         // The reference point at the centroid, inside whatever the angles did.
+        // Vertices on an ellipse of axis ratio a make a polygon whose own aspect (diameter
+        // over least width) can exceed a (13.7 in seed 2029's trial 24, drawn at a ≤ 10): a thin one beyond
+        // MAX_ASPECT is drawn again, so the distribution keeps to its documented range.
+        let too_thin = || diameter(polygon.vertices()) / min_width(polygon.vertices()) > MAX_ASPECT;
+        if kind == ObjectKind::Thin && too_thin() {
+            aspect = draw_aspect(rng);
+            continue;
+        }
         let c = polygon.centroid();
         if let Ok(centred) = ConvexPolygon::new(points.iter().map(|p| *p - c).collect()) {
             return (kind, centred);
@@ -681,6 +690,29 @@ mod tests {
     }
 
     #[test]
+    fn thin_objects_keep_to_the_documented_aspect() {
+        // Seed 2029's trial 24 and seed 2031's trial 69 drew thin objects of aspect 13.7 and
+        // 12.6 before the redraw.
+        let mut thin = vec![
+            draw(2029, 24, &full()).unwrap(),
+            draw(2031, 69, &full()).unwrap(),
+        ];
+        thin.extend((0..300).map(|k| draw(11, k, &full()).unwrap()));
+        thin.retain(|d| d.params.object == ObjectKind::Thin);
+        assert!(thin.len() > 50, "{} thin draws", thin.len());
+        for d in &thin {
+            // 0.1 % for the 0.1 mm rounding of the scenario's vertices.
+            assert!(
+                d.params.aspect <= MAX_ASPECT * 1.001,
+                "aspect {}",
+                d.params.aspect
+            );
+        }
+        // A draw within the range is the one it always was (seed 2028's first trial).
+        assert!((draw(2028, 0, &full()).unwrap().params.aspect - 7.136).abs() < 1e-3);
+    }
+
+    #[test]
     fn a_derived_time_limit_leaves_two_stuck_windows_beyond_approach_and_transport() {
         let mut largest_window: f64 = 0.0;
         for index in 0..40 {
@@ -763,7 +795,7 @@ mod tests {
         }
         let aspect = draws.iter().map(|d| p(d).aspect).fold(0.0, f64::max);
         assert!(
-            aspect > 6.0 && aspect <= MAX_ASPECT * 1.3,
+            aspect > 6.0 && aspect <= MAX_ASPECT * 1.001,
             "aspect {aspect}"
         );
         for kind in [FootprintKind::Disc, FootprintKind::Rectangle] {
