@@ -524,15 +524,16 @@ fn unit_object(rng: &mut Rng) -> (ObjectKind, ConvexPolygon) {
         let Ok(polygon) = ConvexPolygon::new(points.clone()) else {
             continue;
         };
-        // The reference point at the centroid, inside whatever the angles did.
         // Vertices on an ellipse of axis ratio a make a polygon whose own aspect (diameter
-        // over least width) can exceed a (13.7 in seed 2029's trial 24, drawn at a ≤ 10): a thin one beyond
-        // MAX_ASPECT is drawn again, so the distribution keeps to its documented range.
-        let too_thin = || diameter(polygon.vertices()) / min_width(polygon.vertices()) > MAX_ASPECT;
-        if kind == ObjectKind::Thin && too_thin() {
+        // over least width) can exceed a (13.7 in seed 2029's trial 24, drawn at a ≤ 10): a
+        // thin one beyond MAX_ASPECT is drawn again, so the distribution keeps to its
+        // documented range.
+        let v = polygon.vertices();
+        if kind == ObjectKind::Thin && diameter(v) / min_width(v) > MAX_ASPECT {
             aspect = draw_aspect(rng);
             continue;
         }
+        // The reference point at the centroid, inside whatever the angles did.
         let c = polygon.centroid();
         if let Ok(centred) = ConvexPolygon::new(points.iter().map(|p| *p - c).collect()) {
             return (kind, centred);
